@@ -15,7 +15,7 @@ Conventions:
 """
 
 import math
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 import torch as th
@@ -94,14 +94,12 @@ def log_gaussian_penalty_integral(
     m = l_p + l_k + l_nu  # Appendix A.4: M = 4Σ_μ^-1 - Σ_φ^-1 - 2Σ_ν^-1 for α = 2
     finite = m > 0
     m_safe = th.where(finite, m, th.ones_like(m))
-    cross = l_p * l_k * (mean_p - mean_k).pow(2) + l_p * l_nu * (mean_p - mean_nu).pow(2) + l_k * l_nu * (mean_k - mean_nu).pow(2)
+    cross = (
+        l_p * l_k * (mean_p - mean_k).pow(2) + l_p * l_nu * (mean_p - mean_nu).pow(2) + l_k * l_nu * (mean_k - mean_nu).pow(2)
+    )
     # Appendix A.4: |Σ_φ|^½ |Σ_ν| / (|Σ_μ|² |M|^½) · exp((b^T M^-1 b - c) / 2), generalised to α
     log_c = (
-        log_std_k
-        + 2.0 * (alpha - 1.0) * log_std_nu
-        - 2.0 * alpha * log_std_p
-        - 0.5 * th.log(m_safe)
-        - cross / (2.0 * m_safe)
+        log_std_k + 2.0 * (alpha - 1.0) * log_std_nu - 2.0 * alpha * log_std_p - 0.5 * th.log(m_safe) - cross / (2.0 * m_safe)
     )
     log_c = th.where(finite, log_c, th.full_like(log_c, math.inf))
     return log_c.sum(dim=-1)
@@ -120,7 +118,7 @@ def trajectory_sums(per_step: th.Tensor, episode_index: th.Tensor, n_trajectorie
     :param n_trajectories: N
     :return: shape ``(..., N)``
     """
-    out = per_step.new_zeros(per_step.shape[:-1] + (n_trajectories,))
+    out = per_step.new_zeros((*per_step.shape[:-1], n_trajectories))
     return out.index_add(-1, episode_index, per_step)
 
 
@@ -254,7 +252,7 @@ def renyi_bound(
     delta: float,
     penalization: bool = True,
     confidence: str = "cantelli",
-    log_m_bar: Optional[float] = None,
+    log_m_bar: float | None = None,
 ) -> BoundTerms:
     """
     The upper confidence bound ``L_i`` on the α-moment minimised by PO²PE's offline optimisation
@@ -290,7 +288,7 @@ def renyi_bound(
 # ---------------------------------------------------------------------------------------------------
 # The unconstrained policy-improvement operator (thesis §4.2)
 # ---------------------------------------------------------------------------------------------------
-def improvement_operator(log_density: th.Tensor, log_h: th.Tensor, log_cell: Optional[th.Tensor] = None) -> th.Tensor:
+def improvement_operator(log_density: th.Tensor, log_h: th.Tensor, log_cell: th.Tensor | None = None) -> th.Tensor:
     """
     ``(I_{h∘f}[P])(x) = p(x) h(f(x)) / E_P[h(f(x))]`` (§4.2) on a discretised space, in log space: the
     minimum-variance behavioural density for the IS estimate of ``E_P[h(f(x))]`` (eq. 4.1).

@@ -1,0 +1,204 @@
+"""Gaussian policies for the importance-sampling algorithms of the package (PO²PE, and POIS later)."""
+
+from typing import Any, Callable
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import get_action_dim, is_image_space, preprocess_obs
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, create_mlp
+from stable_baselines3.common.type_aliases import PyTorchObs
+from torch import nn
+
+
+class GaussianPolicy(BasePolicy):
+    """
+    Diagonal Gaussian policy ``π(a|s) = N(μ_θ(s), diag(σ²))``: a mean network (an MLP, or a single linear
+    layer when ``net_arch=[]``) and a state-independent log standard deviation.
+
+    The log-std is a buffer when ``learn_std=False`` (the thesis's fixed-std setting: it is saved and
+    loaded with the model but is not a parameter of the optimisation), a parameter otherwise.
+    Sampled actions are returned unclipped by :meth:`forward`; clipping to the action bounds is left to
+    the caller (``predict`` clips, the collection loop clips only what it sends to the environment).
+
+    :param observation_space: observation space (``Box``)
+    :param action_space: action space (``Box``)
+    :param lr_schedule: unused (accepted for SB3 compatibility)
+    :param net_arch: hidden layer sizes of the mean network; ``[]`` gives a linear policy
+    :param activation_fn: activation between hidden layers
+    :param log_std_init: initial value of every log standard deviation
+    :param learn_std: make the log-std a trainable parameter
+    :param zero_init: initialise the output layer of the mean network (the whole map for a linear
+        policy) to zero, as the thesis does
+    :param with_bias: give the layers an additive bias (the thesis's linear policy had none)
+    :param features_extractor_class: SB3 features extractor (defaults to flattening)
+    :param features_extractor_kwargs: its keyword arguments
+    :param normalize_images: SB3's image normalisation flag
+    :param use_sde: must be False (gSDE is not supported)
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Callable[[float], float] | None = None,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.Tanh,
+        log_std_init: float = -1.0,
+        learn_std: bool = False,
+        zero_init: bool = False,
+        with_bias: bool = True,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        use_sde: bool = False,
+    ):
+        if not isinstance(action_space, spaces.Box):
+            raise ValueError(f"GaussianPolicy needs a gymnasium.spaces.Box action space, got {action_space}")
+        if use_sde:
+            raise ValueError("use_sde=True is not supported by GaussianPolicy (accepted: False)")
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            normalize_images=normalize_images,
+            squash_output=False,
+        )
+        self.net_arch = [64, 64] if net_arch is None else list(net_arch)
+        self.activation_fn = activation_fn
+        self.log_std_init = float(log_std_init)
+        self.learn_std = bool(learn_std)
+        self.zero_init = bool(zero_init)
+        self.with_bias = bool(with_bias)
+
+        self.features_extractor = self.make_features_extractor()
+        self.features_dim = self.features_extractor.features_dim
+        action_dim = get_action_dim(action_space)
+        self.mean_net = nn.Sequential(
+            *create_mlp(self.features_dim, action_dim, self.net_arch, activation_fn, with_bias=self.with_bias)
+        )
+        if self.zero_init:
+            last_layer = [m for m in self.mean_net.modules() if isinstance(m, nn.Linear)][-1]
+            nn.init.zeros_(last_layer.weight)
+            if last_layer.bias is not None:
+                nn.init.zeros_(last_layer.bias)
+        log_std = th.full((action_dim,), self.log_std_init)
+        if self.learn_std:
+            self.log_std = nn.Parameter(log_std)
+        else:
+            self.register_buffer("log_std", log_std)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                log_std_init=self.log_std_init,
+                learn_std=self.learn_std,
+                zero_init=self.zero_init,
+                with_bias=self.with_bias,
+                features_extractor_class=self.features_extractor_class,
+                features_extractor_kwargs=self.features_extractor_kwargs,
+            )
+        )
+        return data
+
+    @property
+    def is_linear(self) -> bool:
+        """True when the mean is a single linear map of the flattened observation."""
+        return len(self.net_arch) == 0 and type(self.features_extractor) is FlattenExtractor
+
+    def mean_actions(self, obs: th.Tensor) -> th.Tensor:
+        """Mean of the action distribution, ``μ_θ(s)``, for preprocessed observations."""
+        dtype = self.log_std.dtype
+        if isinstance(self.observation_space, spaces.Box):
+            # keep the policy's precision (SB3's preprocessing casts to float32; the offline
+            # optimisation evaluates the policy in float64)
+            preprocessed = obs.to(dtype)
+            if self.normalize_images and is_image_space(self.observation_space):
+                preprocessed = preprocessed / 255.0
+        else:
+            processed = preprocess_obs(obs, self.observation_space, normalize_images=self.normalize_images)
+            assert isinstance(processed, th.Tensor), "dict observations are not supported"
+            preprocessed = processed.to(dtype)
+        return self.mean_net(self.features_extractor(preprocessed))
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        mean = self.mean_actions(obs)  # type: ignore[arg-type]
+        if deterministic:
+            return mean
+        return mean + th.exp(self.log_std) * th.randn_like(mean)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
+        return self(observation, deterministic=deterministic)
+
+    def optimised_parameters(self) -> list[nn.Parameter]:
+        """The parameters PO²PE optimises, in a fixed order (mean network, then log-std if learnable)."""
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def numpy_mean_fn(self) -> Callable[[np.ndarray], np.ndarray]:
+        """
+        A snapshot of the mean function for fast per-step use during collection.
+
+        For a linear policy on flat observations the map is evaluated in numpy (float64) from a copy of
+        the current weights; otherwise it falls back to a torch forward pass. Take a new snapshot after
+        every parameter change.
+        """
+        fast = self.is_linear and isinstance(self.observation_space, spaces.Box) and not is_image_space(self.observation_space)
+        if not fast:
+            return self._torch_mean_fn()
+        linear = next(m for m in self.mean_net.modules() if isinstance(m, nn.Linear))
+        weight = linear.weight.detach().cpu().numpy().astype(np.float64).T.copy()
+        bias = None if linear.bias is None else linear.bias.detach().cpu().numpy().astype(np.float64)
+        obs_dim = weight.shape[0]
+
+        def mean_fn(obs: np.ndarray) -> np.ndarray:
+            flat = obs.reshape(obs.shape[0], obs_dim)
+            out = flat @ weight
+            if bias is not None:
+                out += bias
+            return out
+
+        return mean_fn
+
+    def _torch_mean_fn(self) -> Callable[[np.ndarray], np.ndarray]:
+        def mean_fn(obs: np.ndarray) -> np.ndarray:
+            with th.no_grad():
+                obs_tensor, _ = self.obs_to_tensor(obs)
+                return self.mean_actions(obs_tensor).cpu().numpy().astype(np.float64)  # type: ignore[arg-type]
+
+        return mean_fn
+
+
+class MlpPolicy(GaussianPolicy):
+    """Gaussian policy with an MLP mean (default ``net_arch=[64, 64]``, tanh) and a fixed log-std of -1."""
+
+
+class LinearPolicy(GaussianPolicy):
+    """
+    The thesis's policy: linear mean without bias, initialised to zero, fixed log-std (-1 by default).
+    Every option of :class:`GaussianPolicy` can still be overridden through ``policy_kwargs``.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Callable[[float], float] | None = None,
+        net_arch: list[int] | None = None,
+        zero_init: bool = True,
+        with_bias: bool = False,
+        **kwargs: Any,
+    ):
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=[] if net_arch is None else net_arch,
+            zero_init=zero_init,
+            with_bias=with_bias,
+            **kwargs,
+        )
