@@ -137,7 +137,10 @@ class GaussianPolicy(BasePolicy):
 
     def optimised_parameters(self) -> list[nn.Parameter]:
         """The parameters PO²PE optimises, in a fixed order (mean network, then log-std if learnable)."""
-        return [p for p in self.parameters() if p.requires_grad]
+        params = [*self.features_extractor.parameters(), *self.mean_net.parameters()]
+        if self.learn_std:
+            params.append(self.log_std)
+        return [p for p in params if p.requires_grad]
 
     def numpy_mean_fn(self) -> Callable[[np.ndarray], np.ndarray]:
         """

@@ -142,7 +142,8 @@ class PO2PE(OnPolicyAlgorithm):
             _init_setup_model=False,
             supported_action_spaces=None,  # checked below, with a clearer message
         )
-        if self.action_space is not None and not isinstance(self.action_space, spaces.Box):
+        action_space = getattr(self, "action_space", None)  # absent when load() builds the model without env
+        if action_space is not None and not isinstance(action_space, spaces.Box):
             raise ValueError(f"env: PO2PE needs a continuous action space (gymnasium.spaces.Box), got {self.action_space}")
         self.n_episodes = int(n_episodes)
         self.capacity = int(capacity)
