@@ -44,6 +44,15 @@ def make_batch(rng: np.random.Generator, weight: np.ndarray, log_std: float, n: 
     )
 
 
+def integrand(a, mp, sp, mk, sk, mn, sn, alpha):
+    """p^(2α) / (q_k q_ν^(2(α-1))) at action a, from scipy's densities."""
+    return math.exp(
+        2 * alpha * stats.norm.logpdf(a, mp, sp)
+        - stats.norm.logpdf(a, mk, sk)
+        - 2 * (alpha - 1) * stats.norm.logpdf(a, mn, sn)
+    )
+
+
 def independent_bound(memory, target_w, target_ls, nu_w, nu_ls, delta, alpha=2.0):
     """The bound of Theorem 4.4.1 from densities and quadrature, with no code of the package."""
     obs = np.concatenate([b.observations for b in memory.batches]).astype(np.float64)
@@ -70,12 +79,7 @@ def independent_bound(memory, target_w, target_ls, nu_w, nu_ls, delta, alpha=2.0
         for s in obs:
             mp, mk, mn = s @ target_w, s @ w, s @ nu_w
             sp, sk, sn = math.exp(target_ls), math.exp(ls), math.exp(nu_ls)
-            f = lambda a: math.exp(  # noqa: E731
-                2 * alpha * stats.norm.logpdf(a, mp, sp)
-                - stats.norm.logpdf(a, mk, sk)
-                - 2 * (alpha - 1) * stats.norm.logpdf(a, mn, sn)
-            )
-            c.append(integrate.quad(f, mp - 40, mp + 40, points=[mp, mk, mn], limit=200)[0])
+            c.append(integrate.quad(integrand, mp - 40, mp + 40, args=(mp, sp, mk, sk, mn, sn, alpha), points=[mp, mk, mn])[0])
         c = np.array(c)
         d_k.append(np.mean([c[idx == j].prod() for j in range(n_traj)]))
     d = len(d_k) / np.sum(1.0 / np.array(d_k))
