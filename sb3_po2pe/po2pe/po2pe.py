@@ -7,15 +7,19 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import is_wrapped
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
+from stable_baselines3.common.vec_env.patch_gym import _patch_env
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from sb3_po2pe.common.importance_sampling import CONFIDENCE_FORMS, LOG_FLOAT32_MAX, effective_sample_size, gaussian_kl
 from sb3_po2pe.common.memory import Batch, BatchMemory, EpisodeCollector
 from sb3_po2pe.common.policies import GaussianPolicy
+from sb3_po2pe.common.vec_env import ShallowInfoDummyVecEnv
 from sb3_po2pe.po2pe.offline_optimisation import RenyiBoundObjective, float64_copy, optimise_offline
 from sb3_po2pe.po2pe.policies import LinearPolicy, MlpPolicy
 
@@ -194,6 +198,17 @@ class PO2PE(OnPolicyAlgorithm):
             self._target_parameters = self._behavioural_parameters()
             self._target_log_std = self._behavioural_log_std()
 
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        """SB3's wrapping (Monitor, then a single-env VecEnv), with infos copied shallowly, not deeply."""
+        if not isinstance(env, VecEnv):
+            env = _patch_env(env)
+            if not is_wrapped(env, Monitor) and monitor_wrapper:
+                env = Monitor(env)
+            wrapped = env
+            env = ShallowInfoDummyVecEnv([lambda: wrapped])
+        return OnPolicyAlgorithm._wrap_env(env, verbose, monitor_wrapper)
+
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "memory", "_last_batch"]
 
@@ -309,10 +324,10 @@ class PO2PE(OnPolicyAlgorithm):
         while not rollout_buffer.done:
             obs = self._last_obs
             actions = mean_fn(obs) + std * self._rng.standard_normal(noise_shape)  # type: ignore[arg-type]
-            clipped_actions = np.clip(actions, low, high)
+            clipped_actions = np.minimum(np.maximum(actions, low), high)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += env.num_envs
-            if not (np.isfinite(rewards).all() and np.isfinite(new_obs).all()):  # type: ignore[arg-type]
+            if not np.isfinite(rewards.sum() + new_obs.sum()):  # type: ignore[union-attr]
                 self._report_non_finite(env, new_obs, rewards)  # type: ignore[arg-type]
             rollout_buffer.add(obs, actions, rewards)  # type: ignore[arg-type]
             self._episode_steps += 1
@@ -322,9 +337,10 @@ class PO2PE(OnPolicyAlgorithm):
                 return False
             self._update_info_buffer(infos, dones)
             n_steps += 1
-            for idx in np.flatnonzero(dones):
-                rollout_buffer.end_episode(int(idx))
-                self._episode_steps[idx] = 0
+            if dones.any():
+                for idx in np.flatnonzero(dones):
+                    rollout_buffer.end_episode(int(idx))
+                    self._episode_steps[idx] = 0
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
 
@@ -340,6 +356,8 @@ class PO2PE(OnPolicyAlgorithm):
         assert self._episode_steps is not None
         bad_reward = np.flatnonzero(~np.isfinite(rewards))
         bad_obs = np.flatnonzero(~np.isfinite(new_obs.reshape(len(new_obs), -1)).all(axis=1))
+        if not len(bad_reward) and not len(bad_obs):
+            return  # the quick check overflowed on large but finite values
         idx = int(bad_reward[0]) if len(bad_reward) else int(bad_obs[0])
         try:
             spec = env.get_attr("spec", [idx])[0]
