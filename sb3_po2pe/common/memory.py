@@ -112,36 +112,45 @@ class EpisodeCollector:
         self._obs: list[list[np.ndarray]] = [[] for _ in range(self.n_envs)]
         self._actions: list[list[np.ndarray]] = [[] for _ in range(self.n_envs)]
         self._rewards: list[list[float]] = [[] for _ in range(self.n_envs)]
-        self.kept = np.zeros(self.n_envs, dtype=np.int64)
+        self._owed = [int(q) for q in self.quota]  # episodes each environment still owes
+        self._recording = [i for i in range(self.n_envs) if self._owed[i] > 0]
+        self._remaining = self.n_episodes
         self._episodes: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     @property
     def done(self) -> bool:
         """Every environment has delivered its quota."""
-        return bool((self.kept >= self.quota).all())
+        return self._remaining == 0
+
+    @property
+    def kept(self) -> np.ndarray:
+        """Episodes kept so far, per environment."""
+        return self.quota - np.array(self._owed)
 
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
         """Record one vectorised step (``obs`` is the observation the actions were taken in)."""
-        for i in range(self.n_envs):
-            if self.kept[i] < self.quota[i]:
-                self._obs[i].append(obs[i])
-                self._actions[i].append(actions[i])
-                self._rewards[i].append(float(rewards[i]))
+        for i in self._recording:
+            self._obs[i].append(obs[i])
+            self._actions[i].append(actions[i])
+            self._rewards[i].append(float(rewards[i]))
 
     def end_episode(self, env_index: int) -> None:
         """Environment ``env_index`` finished an episode: keep it if its quota is not met yet."""
         i = env_index
-        if self.kept[i] < self.quota[i] and self._obs[i]:
+        if self._owed[i] > 0 and self._obs[i]:
             self._episodes.append(
                 (np.array(self._obs[i]), np.array(self._actions[i], dtype=np.float64), np.array(self._rewards[i]))
             )
-            self.kept[i] += 1
+            self._owed[i] -= 1
+            self._remaining -= 1
+            if self._owed[i] == 0:
+                self._recording.remove(i)
         self._obs[i], self._actions[i], self._rewards[i] = [], [], []
 
     def batch(self, parameters: np.ndarray, log_std: np.ndarray) -> Batch:
         """The collected episodes as a :class:`Batch` (in the order they finished)."""
         if not self.done:
-            raise RuntimeError(f"only {int(self.kept.sum())} of {self.n_episodes} episodes collected")
+            raise RuntimeError(f"only {self.n_episodes - self._remaining} of {self.n_episodes} episodes collected")
         lengths = np.array([len(r) for _, _, r in self._episodes], dtype=np.int64)
         discounts = self.gamma ** np.arange(int(lengths.max()))
         returns = np.array([float(np.dot(r, discounts[: len(r)])) for _, _, r in self._episodes])

@@ -37,5 +37,5 @@ class ShallowInfoDummyVecEnv(DummyVecEnv):
 
     def _obs_from_buf(self) -> Any:
         if self.keys == [None]:
-            return self.buf_obs[None].copy()
+            return self.buf_obs[None].copy()  # type: ignore[index]
         return super()._obs_from_buf()

@@ -26,6 +26,7 @@ from sb3_po2pe.po2pe.policies import LinearPolicy, MlpPolicy
 SelfPO2PE = TypeVar("SelfPO2PE", bound="PO2PE")
 
 STEP_RULES = ("divergence", "bound")
+_NOISE_BLOCK = 256
 
 
 class PO2PE(OnPolicyAlgorithm):
@@ -318,19 +319,23 @@ class PO2PE(OnPolicyAlgorithm):
         std = np.exp(self._behavioural_log_std())
         low, high = self.action_space.low, self.action_space.high
         noise_shape = (env.num_envs, *self.action_space.shape)
+        noise = np.empty((0, *noise_shape))
+        episode_start = np.zeros(env.num_envs, dtype=np.int64)  # step (of this batch) each episode began at
         callback.on_rollout_start()
 
         n_steps = 0
         while not rollout_buffer.done:
+            if n_steps % _NOISE_BLOCK == 0:  # exploration noise drawn in blocks: one array op per step less
+                noise = std * self._rng.standard_normal((_NOISE_BLOCK, *noise_shape))
             obs = self._last_obs
-            actions = mean_fn(obs) + std * self._rng.standard_normal(noise_shape)  # type: ignore[arg-type]
+            actions = mean_fn(obs)  # type: ignore[arg-type]
+            actions += noise[n_steps % _NOISE_BLOCK]
             clipped_actions = np.minimum(np.maximum(actions, low), high)
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += env.num_envs
-            if not np.isfinite(rewards.sum() + new_obs.sum()):  # type: ignore[union-attr]
-                self._report_non_finite(env, new_obs, rewards)  # type: ignore[arg-type]
+            if not math.isfinite(rewards.sum() + new_obs.sum()):  # type: ignore[union-attr]
+                self._report_non_finite(env, new_obs, rewards, n_steps - episode_start)  # type: ignore[arg-type]
             rollout_buffer.add(obs, actions, rewards)  # type: ignore[arg-type]
-            self._episode_steps += 1
 
             callback.update_locals(locals())
             if not callback.on_step():
@@ -340,9 +345,10 @@ class PO2PE(OnPolicyAlgorithm):
             if dones.any():
                 for idx in np.flatnonzero(dones):
                     rollout_buffer.end_episode(int(idx))
-                    self._episode_steps[idx] = 0
+                    episode_start[idx] = n_steps
             self._last_obs = new_obs  # type: ignore[assignment]
             self._last_episode_starts = dones
+        self._episode_steps = n_steps - episode_start  # > 0: mid-episode, to be reset before the next batch
 
         batch = rollout_buffer.batch(self._behavioural_parameters(), self._behavioural_log_std())
         self.memory.add(batch)
@@ -352,8 +358,7 @@ class PO2PE(OnPolicyAlgorithm):
         callback.on_rollout_end()
         return True
 
-    def _report_non_finite(self, env: VecEnv, new_obs: np.ndarray, rewards: np.ndarray) -> None:
-        assert self._episode_steps is not None
+    def _report_non_finite(self, env: VecEnv, new_obs: np.ndarray, rewards: np.ndarray, episode_steps: np.ndarray) -> None:
         bad_reward = np.flatnonzero(~np.isfinite(rewards))
         bad_obs = np.flatnonzero(~np.isfinite(new_obs.reshape(len(new_obs), -1)).all(axis=1))
         if not len(bad_reward) and not len(bad_obs):
@@ -367,7 +372,7 @@ class PO2PE(OnPolicyAlgorithm):
         what = f"reward {rewards[idx]!r}" if len(bad_reward) else "observation with NaN or inf"
         raise ValueError(
             f"env: environment {name!r} (index {idx} of the VecEnv) returned a non-finite {what} at step "
-            f"{int(self._episode_steps[idx]) + 1} of its episode (total timesteps {self.num_timesteps})"
+            f"{int(episode_steps[idx]) + 1} of its episode (total timesteps {self.num_timesteps})"
         )
 
     # -----------------------------------------------------------------------------------------------
