@@ -46,7 +46,8 @@ class RenyiBoundObjective:
     everything that does not depend on ν (target and mixture log-densities, their per-state means) is
     computed once here, in float64.
 
-    :param policy: the policy (copied and evaluated in float64 on the CPU)
+    :param policy: the policy; evaluated in float64 on the CPU (a float64 CPU policy is used in place, its
+        parameters overwritten; any other is copied first)
     :param memory: the batches (all of them form the mixture Φ)
     :param target_parameters: flat optimised parameters of the target policy θ_i
     :param target_log_std: its log-stds
@@ -72,7 +73,8 @@ class RenyiBoundObjective:
         shift_return: bool = False,
     ):
         self.alpha, self.delta, self.penalization, self.confidence = alpha, delta, penalization, confidence
-        self.policy = float64_copy(policy)
+        is_float64_cpu = policy.log_std.dtype == th.float64 and policy.log_std.device.type == "cpu"
+        self.policy = policy if is_float64_cpu else float64_copy(policy)
         self.params = self.policy.optimised_parameters()
         observations, actions, index, returns = memory.concatenated()
         self.observations = th.as_tensor(observations)

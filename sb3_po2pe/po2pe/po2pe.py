@@ -174,6 +174,7 @@ class PO2PE(OnPolicyAlgorithm):
         self._episode_steps: np.ndarray | None = None
         self._last_batch: Batch | None = None
         self._rng: np.random.Generator | None = None
+        self._policy64: GaussianPolicy | None = None
 
         if _init_setup_model:
             self._setup_model()
@@ -190,6 +191,7 @@ class PO2PE(OnPolicyAlgorithm):
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         )
         self.policy = self.policy.to(self.device)
+        self._policy64 = None  # rebuilt from the new policy when first needed
         if not isinstance(self.policy, GaussianPolicy):
             raise ValueError(f"policy: PO2PE needs a GaussianPolicy (LinearPolicy, MlpPolicy), got {type(self.policy)}")
         self.rollout_buffer = EpisodeCollector(self.n_episodes, self.n_envs, self.gamma)
@@ -211,7 +213,7 @@ class PO2PE(OnPolicyAlgorithm):
         return OnPolicyAlgorithm._wrap_env(env, verbose, monitor_wrapper)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "memory", "_last_batch"]
+        return [*super()._excluded_save_params(), "memory", "_last_batch", "_policy64"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy"], []
@@ -404,11 +406,19 @@ class PO2PE(OnPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates)
         self.logger.record("train/outer_iteration", self._outer_iteration)
 
+    def _float64_policy(self) -> GaussianPolicy:
+        """A float64 CPU shadow of the policy, kept between iterations, with the policy's current state."""
+        if self._policy64 is None:
+            self._policy64 = float64_copy(self.policy)
+        else:
+            self._policy64.load_state_dict(self.policy.state_dict())
+        return self._policy64
+
     def _mean_kl(
         self, observations: np.ndarray, params_p: np.ndarray, log_std_p: Any, params_q: np.ndarray, log_std_q: Any
     ) -> float:
         """Mean over ``observations`` of ``KL(π_p(.|s) || π_q(.|s))``: the step in policy space."""
-        policy64 = float64_copy(self.policy)
+        policy64 = self._float64_policy()
         params = policy64.optimised_parameters()
         obs = th.as_tensor(observations)
         with th.no_grad():
@@ -423,7 +433,7 @@ class PO2PE(OnPolicyAlgorithm):
         """Move the behavioural policy ν down the bound L_i (Theorem 4.4.1) and log what happened."""
         assert self._target_parameters is not None and self._target_log_std is not None
         objective = RenyiBoundObjective(
-            self.policy,
+            self._float64_policy(),
             self.memory,
             self._target_parameters,
             self._target_log_std,
@@ -497,7 +507,7 @@ class PO2PE(OnPolicyAlgorithm):
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             self.train()
             if log_interval is not None and iteration % log_interval == 0:
-                self.dump_logs(iteration)
+                self.dump_logs(self._n_updates)  # batches since the model was created, across learn() calls
         callback.on_training_end()
         return self
 
