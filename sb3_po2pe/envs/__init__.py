@@ -1,0 +1,35 @@
+"""
+The thesis's benchmark tasks, registered with Gymnasium when this package is imported.
+
+* ``RllabCartPole-v0``, ``RllabMountainCar-v0``: numpy re-implementations of rllab's Box2D cart-pole and mountain
+  car (500-step episodes);
+* ``RllabInvertedDoublePendulum-v5``, ``RllabSwimmer-v5``, ``RllabHopper-v5``, ``RllabHalfCheetah-v5``: Gymnasium's
+  MuJoCo v5 tasks adjusted to rllab's versions (500-step episodes), see :mod:`sb3_po2pe.envs.mujoco_variants`.
+
+Only Gymnasium and numpy are imported here; the environment modules (and MuJoCo) load when an environment is made.
+See ``docs/tasks.md`` for what each task reproduces and how it still differs from rllab.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+HORIZON = 500
+
+_TASKS = {
+    "RllabCartPole-v0": "sb3_po2pe.envs.cartpole:RllabCartPoleEnv",
+    "RllabMountainCar-v0": "sb3_po2pe.envs.mountain_car:RllabMountainCarEnv",
+    "RllabInvertedDoublePendulum-v5": "sb3_po2pe.envs.mujoco_variants:make_inverted_double_pendulum",
+    "RllabSwimmer-v5": "sb3_po2pe.envs.mujoco_variants:make_swimmer",
+    "RllabHopper-v5": "sb3_po2pe.envs.mujoco_variants:make_hopper",
+    "RllabHalfCheetah-v5": "sb3_po2pe.envs.mujoco_variants:make_half_cheetah",
+}
+
+#: The thesis ran rllab's tasks through its ``normalize`` wrapper (the original code's rllab-to-gym adapter applies
+#: it), which maps actions in [-1, 1] onto the bounds: the cart-pole's force is 10 a. The registered id does the same;
+#: ``gym.make("RllabCartPole-v0", normalized_actions=False)`` gives rllab's raw force action.
+_KWARGS = {"RllabCartPole-v0": {"normalized_actions": True}}
+
+for _env_id, _entry_point in _TASKS.items():
+    if _env_id not in registry:
+        register(id=_env_id, entry_point=_entry_point, max_episode_steps=HORIZON, kwargs=_KWARGS.get(_env_id, {}))
+
+__all__ = ["HORIZON"]
