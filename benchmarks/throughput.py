@@ -143,8 +143,8 @@ def main() -> None:
     th.set_num_threads(1)
 
     print(f"torch threads: {th.get_num_threads()}, horizon {HORIZON}, {args.episodes} episodes per batch")
-    header = "| task | bare loop (steps/s) | SB3 collection / bare | PO2PE learn() / bare | PO2PE collecting | PO2PE optimising |"
-    print(header)
+    columns = ["task", "bare loop (steps/s)", "SB3 collection / bare", "PO2PE learn() / bare", "PO2PE collecting"]
+    print("| " + " | ".join([*columns, "PO2PE optimising"]) + " |")
     print("|" + "---|" * 6)
     for task in args.tasks:
         bare, sb3, po2pe, collect, optimise = [], [], [], [], []

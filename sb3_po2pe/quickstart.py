@@ -44,7 +44,8 @@ class CurvePrinter(KVWriter):
 
     def __init__(self) -> None:
         self.iteration = 0
-        print(f"{'iter':>4} {'episodes':>8} {'steps':>9} {'mean return':>11} {'KL(old||new)':>12} {'log D':>7} {'halvings':>8}")
+        header = f"{'iter':>4} {'episodes':>8} {'steps':>9} {'mean return':>11} {'KL(old||new)':>12} {'log D':>7}"
+        print(f"{header} {'halvings':>8}")
 
     def write(self, key_values: dict[str, Any], key_excluded: dict[str, Any], step: int = 0) -> None:
         self.iteration += 1

@@ -49,6 +49,16 @@ class BrokenRewardEnv(CoinLengthEnv):
         return obs, (float("nan") if self.t == 3 else reward), terminated, truncated, info
 
 
+class BrokenObservationEnv(BrokenRewardEnv):
+    """Returns an infinite observation at the fifth step."""
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = CoinLengthEnv.step(self, action)
+        if self.t == 5:
+            obs = np.full(1, np.inf, np.float32)
+        return obs, reward, terminated, truncated, info
+
+
 class BatchRecorder(BaseCallback):
     def __init__(self):
         super().__init__()
@@ -221,6 +231,12 @@ def test_negative_returns_need_shift_return():
 def test_non_finite_rewards_are_reported():
     model = PO2PE("LinearPolicy", BrokenRewardEnv(), n_episodes=2, seed=0)
     with pytest.raises(ValueError, match=r"BrokenRewardEnv.*step 3"):
+        model.learn(100)
+
+
+def test_non_finite_observations_are_reported():
+    model = PO2PE("LinearPolicy", BrokenObservationEnv(), n_episodes=2, seed=0)
+    with pytest.raises(ValueError, match=r"BrokenObservationEnv.*observation.*step 5"):
         model.learn(100)
 
 

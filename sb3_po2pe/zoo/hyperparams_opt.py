@@ -1,0 +1,68 @@
+"""Optuna sampler and converter of PO²PE hyper-parameters for the RL Zoo's ``-optimize``."""
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # optuna is imported by the zoo itself; keep this module importable without it
+    import optuna
+
+#: Search space of :func:`sample_po2pe_params` (bounds of the continuous ones, choices of the others).
+ONE_MINUS_DELTA_RANGE = (1e-3, 0.6)  # δ in [0.4, 0.999], log-uniform in 1 - δ (thesis tables: 0.4 ... 0.99)
+STEP_SIZE_RANGE = (0.1, 4.0)  # ε0, log-uniform (thesis: 1.0 and 2.0)
+LOG_STD_INIT_RANGE = (-2.0, 0.0)  # fixed log-std of the LinearPolicy (thesis: -1 ... -0.03)
+N_EPISODES_CHOICES = (10, 20, 50, 100)  # n (thesis: 11, 50, 100)
+POWER_CHOICES = (0.1, 0.5, 1.0, 2.0, 4.0)  # β of h = R^β (thesis §5.3, Table B.9)
+CAPACITY_CHOICES = (1, 2, 3, 5)  # C, batches in the memory (thesis: 1)
+
+
+def convert_po2pe_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    """
+    Turn the values an Optuna trial sampled (``trial.params``) into PO2PE keyword arguments.
+
+    Used by :func:`sample_po2pe_params` and by the zoo when it loads a trial (``--storage``,
+    ``--study-name``, ``--trial-id``). ``one_minus_delta`` becomes ``delta``; ``log_std_init`` goes
+    into ``policy_kwargs``; every other key is passed through.
+
+    :param sampled_params: the sampled values, keyed by their Optuna names
+    :return: PO2PE hyper-parameters
+    """
+    hyperparams = dict(sampled_params)
+    if "one_minus_delta" in hyperparams:
+        hyperparams["delta"] = 1.0 - hyperparams.pop("one_minus_delta")
+    if "log_std_init" in hyperparams:
+        hyperparams["policy_kwargs"] = dict(log_std_init=hyperparams.pop("log_std_init"))
+    return hyperparams
+
+
+def sample_po2pe_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
+    """
+    Sample PO²PE hyper-parameters: δ (through ``1 - δ``, log-uniform), the step size ε0, the number of
+    episodes per batch n, the log-std of the (fixed-std) policy, the power β and the capacity C.
+
+    The sampled ``policy_kwargs`` (``dict(log_std_init=…)``) *replace* the ones of the yml file during
+    the search: the ``LinearPolicy`` defaults (linear, no bias, zero init, fixed std) hold for every
+    other policy option.
+
+    :param trial: the Optuna trial
+    :param n_actions: dimension of the action space (unused)
+    :param n_envs: number of environments (unused)
+    :param additional_args: extra information from the zoo (unused)
+    :return: PO2PE keyword arguments
+    """
+    one_minus_delta = trial.suggest_float("one_minus_delta", *ONE_MINUS_DELTA_RANGE, log=True)
+    step_size = trial.suggest_float("step_size", *STEP_SIZE_RANGE, log=True)
+    n_episodes = trial.suggest_categorical("n_episodes", list(N_EPISODES_CHOICES))
+    log_std_init = trial.suggest_float("log_std_init", *LOG_STD_INIT_RANGE)
+    power = trial.suggest_categorical("power", list(POWER_CHOICES))
+    capacity = trial.suggest_categorical("capacity", list(CAPACITY_CHOICES))
+    # display the true value of δ in the study
+    trial.set_user_attr("delta", 1.0 - one_minus_delta)
+    return convert_po2pe_params(
+        {
+            "one_minus_delta": one_minus_delta,
+            "step_size": step_size,
+            "n_episodes": n_episodes,
+            "log_std_init": log_std_init,
+            "power": power,
+            "capacity": capacity,
+        }
+    )
