@@ -99,8 +99,8 @@ def main(argv: Any = None) -> None:
     os.makedirs(args.output, exist_ok=True)
     csv_path = os.path.join(args.output, "progress.csv")
     model = PO2PE("LinearPolicy", gym.make(ENV_ID), seed=args.seed, **THESIS_SETTINGS)
-    model.set_logger(Logger(args.output, [CSVOutputFormat(csv_path), CurvePrinter()]))
     print(f"PO²PE on {ENV_ID}, thesis Table B.1 settings, seed {args.seed}, {args.iterations} iterations")
+    model.set_logger(Logger(args.output, [CSVOutputFormat(csv_path), CurvePrinter()]))
     start = time.time()
     for i in range(args.iterations):
         model.learn(total_timesteps=1, reset_num_timesteps=(i == 0))  # exactly one batch per call
