@@ -244,3 +244,25 @@ def test_reward_normalisation_rejected():
     env = VecNormalize(make_vec_env(pendulum, n_envs=1), norm_reward=True)
     with pytest.raises(ValueError, match="norm_reward"):
         PO2PE("LinearPolicy", env, n_episodes=2).learn(100)
+
+
+class DiscreteObservationEnv(CoinLengthEnv):
+    """Observes the step count modulo 3 as a Discrete(3) observation."""
+
+    observation_space = spaces.Discrete(3)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return 0, {}
+
+    def step(self, action):
+        _, reward, terminated, truncated, info = super().step(action)
+        return self.t % 3, reward - float(np.abs(action).sum()), terminated, truncated, info
+
+
+def test_discrete_observations_are_one_hot_encoded():
+    recorder = BatchRecorder()
+    model = PO2PE("LinearPolicy", DiscreteObservationEnv(), n_episodes=5, shift_return=True, seed=0)
+    model.learn(200, callback=recorder)
+    assert model.policy.features_dim == 3 and model._n_updates >= 2
+    assert recorder.batches[0].observations.shape == (recorder.batches[0].n_steps,)
