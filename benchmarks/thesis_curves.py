@@ -6,6 +6,7 @@ Usage::
 
     python benchmarks/thesis_curves.py --env RllabCartPole-v0 --seeds 0 19 42 66 72 --iterations 50
     python benchmarks/thesis_curves.py --env RllabSwimmer-v5 --seeds 0 --iterations 50 -params log_std_init=-0.6
+    python benchmarks/thesis_curves.py --env RllabCartPole-v0 --seeds 0 --env-kwargs normalized_actions=false
 
 One csv per seed is written to ``--output`` (default ``runs/thesis_curves/<env>/seed_<s>.csv``).
 """
@@ -43,9 +44,12 @@ def thesis_settings(env_id: str, conf_file: str = ZOO_FILE) -> tuple[str, dict[s
     return policy, kwargs, env_kwargs
 
 
-def run(env_id: str, seed: int, iterations: int, csv_path: str, overrides: dict[str, Any]) -> np.ndarray:
+def run(
+    env_id: str, seed: int, iterations: int, csv_path: str, overrides: dict[str, Any], extra_env_kwargs: dict[str, Any]
+) -> np.ndarray:
     """Mean batch return at every iteration of one seed."""
     policy, kwargs, env_kwargs = thesis_settings(env_id)
+    env_kwargs.update(extra_env_kwargs)
     if "log_std_init" in overrides:
         kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), "log_std_init": overrides.pop("log_std_init")}
     kwargs.update(overrides)
@@ -74,20 +78,22 @@ def main() -> None:
     parser.add_argument("--checkpoints", type=int, nargs="+", default=[1, 5, 10, 20, 30, 40, 50])
     parser.add_argument("--output", default=None)
     parser.add_argument("-params", nargs="*", default=[], help="overrides, e.g. delta=0.9 log_std_init=-0.6")
+    parser.add_argument("--env-kwargs", nargs="*", default=[], help="e.g. normalized_actions=false")
     args = parser.parse_args()
     overrides = {k: yaml.safe_load(v) for k, v in (p.split("=", 1) for p in args.params)}
+    env_kwargs = {k: yaml.safe_load(v) for k, v in (p.split("=", 1) for p in args.env_kwargs)}
     output = args.output or os.path.join("runs", "thesis_curves", args.env)
     os.makedirs(output, exist_ok=True)
 
     curves = []
     for seed in args.seeds:
         start = time.time()
-        curve = run(args.env, seed, args.iterations, os.path.join(output, f"seed_{seed}.csv"), dict(overrides))
+        curve = run(args.env, seed, args.iterations, os.path.join(output, f"seed_{seed}.csv"), dict(overrides), env_kwargs)
         curves.append(curve)
         points = " ".join(f"{c}:{curve[c - 1]:.1f}" for c in args.checkpoints if c <= len(curve))
         print(f"seed {seed}: {points}  ({time.time() - start:.0f} s)", flush=True)
     table = np.array(curves)
-    print(f"\n{args.env}, {len(args.seeds)} seeds {args.seeds}, overrides {overrides or 'none'}")
+    print(f"\n{args.env} {env_kwargs or ''}, {len(args.seeds)} seeds {args.seeds}, overrides {overrides or 'none'}")
     print("| iteration | mean [95% bootstrap c.i.] | min | max |\n|---|---|---|---|")
     rng = np.random.default_rng(0)
     for c in args.checkpoints:
