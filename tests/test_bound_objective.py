@@ -198,3 +198,60 @@ def test_improvement_operator_on_ackley():
     q1 = p * h / e_h
     d2 = math.log(np.sum(q1**2 / p * cell))
     assert d2 == pytest.approx(math.log(np.sum(p * h**2 * cell) / e_h**2), rel=1e-9)
+
+
+def make_policy_2d(learn_std: bool) -> LinearPolicy:
+    return LinearPolicy(
+        spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
+        spaces.Box(-1.0, 1.0, (2,), np.float32),
+        learn_std=learn_std,
+        log_std_init=-0.5,
+    )
+
+
+def make_batch_2d(rng: np.random.Generator, weight: np.ndarray, log_std: np.ndarray, n: int) -> Batch:
+    lengths = rng.integers(2, 5, size=n)
+    obs = rng.normal(size=(int(lengths.sum()), OBS_DIM)).astype(np.float32)
+    actions = obs.astype(np.float64) @ weight.reshape(2, OBS_DIM).T + np.exp(log_std) * rng.normal(size=(len(obs), 2))
+    return Batch(
+        obs, actions, np.repeat(np.arange(n), lengths), rng.uniform(0.5, 3.0, size=n), np.zeros(n), lengths,
+        np.concatenate([weight, log_std]), log_std,
+    )  # fmt: skip
+
+
+def test_a_component_diverging_in_one_dimension_drops_out_of_the_harmonic_mean():
+    # learnable std, two components: the older one is narrow in one action dimension, so its integral diverges
+    rng = np.random.default_rng(13)
+    w = rng.normal(scale=0.1, size=2 * OBS_DIM)
+    target_ls = np.array([-0.5, -0.5])
+    memory = BatchMemory(capacity=2)
+    memory.add(make_batch_2d(rng, w, np.array([-0.5, -2.0]), 5))
+    memory.add(make_batch_2d(rng, w, target_ls, 5))
+    objective = RenyiBoundObjective(make_policy_2d(True), memory, np.concatenate([w, target_ls]), target_ls, 2.0, 0.9)
+    start = th.as_tensor(np.concatenate([w, target_ls]))
+    terms, grad = objective.evaluate(start, with_grad=True)
+    # D = 2 / (1/inf + 1/D_2) = 2 D_2 and D_2 = 1 at ν = target = q_2
+    assert float(terms.log_divergence) == pytest.approx(math.log(2.0))
+    assert grad is not None and bool(th.isfinite(grad).all())
+    assert optimise_offline(objective, start, 1.0).n_steps == 1
+
+
+def test_learnable_std_steps_keep_the_next_inner_iteration_finite():
+    rng = np.random.default_rng(14)
+    w = rng.normal(scale=0.1, size=2 * OBS_DIM)
+    ls = np.array([-0.5, -0.5])
+    memory = BatchMemory(capacity=1)
+    memory.add(make_batch_2d(rng, w, ls, 8))
+    objective = RenyiBoundObjective(make_policy_2d(True), memory, np.concatenate([w, ls]), ls, 2.0, 0.9)
+    # with q_k = q_ν the closed form needs 2α/σp² − (2α−1)/σν² > 0, i.e. σν² > 3/4 σp² for α = 2
+    assert not objective.admissible(th.as_tensor(np.concatenate([w, ls + 0.5 * math.log(0.7)])))
+    assert objective.admissible(th.as_tensor(np.concatenate([w, ls + 0.5 * math.log(0.8)])))
+    for step_size in (0.5, 2.0, 8.0):
+        result = optimise_offline(objective, th.as_tensor(np.concatenate([w, ls])), step_size)
+        assert objective.admissible(result.parameters)
+        # the accepted ν as the memory's only component, against the same target: still a finite bound
+        nxt = BatchMemory(capacity=1)
+        nu = result.parameters.numpy()
+        nxt.add(make_batch_2d(rng, nu[:-2], nu[-2:], 8))
+        follow = RenyiBoundObjective(make_policy_2d(True), nxt, np.concatenate([w, ls]), ls, 2.0, 0.9)
+        assert bool(th.isfinite(follow.evaluate(result.parameters)[0].log_bound))

@@ -266,3 +266,41 @@ def test_discrete_observations_are_one_hot_encoded():
     model.learn(200, callback=recorder)
     assert model.policy.features_dim == 3 and model._n_updates >= 2
     assert recorder.batches[0].observations.shape == (recorder.batches[0].n_steps,)
+
+
+class FixedLengthEnv(CoinLengthEnv):
+    """Episodes of exactly 10 steps; the observation is the step count."""
+
+    observation_space = spaces.Box(0.0, 100.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        _, info = super().reset(seed=seed)
+        self.length = 10
+        return np.zeros(1, np.float32), info
+
+    def step(self, action):
+        _, reward, terminated, truncated, info = super().step(action)
+        return np.full(1, self.t, np.float32), reward, terminated, truncated, info
+
+
+class StopAfter(BaseCallback):
+    def __init__(self, steps: int):
+        super().__init__()
+        self.left = steps
+
+    def _on_step(self) -> bool:
+        self.left -= 1
+        return self.left > 0
+
+
+def test_a_batch_stopped_by_a_callback_does_not_leak_into_the_next():
+    model = PO2PE("LinearPolicy", FixedLengthEnv(), n_episodes=3, seed=0)
+    model.learn(30)
+    model.learn(60, callback=StopAfter(5), reset_num_timesteps=False)  # stops 5 steps into a batch
+    recorder = BatchRecorder()
+    model.learn(30, callback=recorder, reset_num_timesteps=False)
+    batch = recorder.batches[0]
+    assert (batch.lengths == 10).all()
+    # every stored episode starts at the env's first observation
+    starts = np.flatnonzero(np.r_[True, np.diff(batch.episode_index) != 0])
+    assert (batch.observations[starts] == 0).all()

@@ -202,7 +202,8 @@ def log_divergence(log_c_steps: th.Tensor, episode_index: th.Tensor, n_trajector
 
     For each component ``k``, ``D_k = (1/N) Σ_x Π_t c_k(s_t)`` with the per-state Gaussian integrals
     ``c_k`` of :func:`log_gaussian_penalty_integral`; the mixture is then bounded by the harmonic mean
-    of the components, ``D = K / Σ_k D_k^-1`` (as the original implementation did).
+    of the components, ``D = K / Σ_k D_k^-1`` (as the original implementation did); a component with a divergent
+    integral (``D_k = +inf``) adds nothing to ``Σ_k D_k^-1``, and ``D = +inf`` only when every component diverges.
 
     :param log_c_steps: shape ``(K, T)``, ``log c_k(s_t)`` for every component and stored step
     :param episode_index: shape ``(T,)``
@@ -210,7 +211,11 @@ def log_divergence(log_c_steps: th.Tensor, episode_index: th.Tensor, n_trajector
     :return: scalar ``log D`` (``+inf`` when an integral diverges)
     """
     log_products = trajectory_sums(log_c_steps, episode_index, n_trajectories)  # (K, N): log Π_t c_k(s_t)
-    log_d_k = log_mean_exp(log_products, dim=-1)  # (K,)
+    # A component whose integral diverges somewhere has D_k = +inf and drops out of the harmonic mean (1/D_k = 0).
+    # It is masked rather than fed to logsumexp as +inf, whose gradient would be NaN for every component.
+    finite = th.isfinite(log_products)
+    log_d_k = log_mean_exp(th.where(finite, log_products, th.zeros_like(log_products)), dim=-1)  # (K,)
+    log_d_k = th.where(finite.all(dim=-1), log_d_k, th.full_like(log_d_k, math.inf))
     return log_harmonic_mean(log_d_k, dim=-1)
 
 

@@ -100,6 +100,19 @@ class RenyiBoundObjective:
             self.log_std_k = th.stack(log_stds)[:, None, :]  # (K, 1, A)
             self.log_phi = log_mixture_density(th.stack(log_q))  # balance heuristic, eq. 3.9
 
+    def admissible(self, vector: th.Tensor) -> bool:
+        """
+        Whether ν = ``vector`` may become a mixture component of the next inner iteration against the same target
+        without making the bound infinite there: the closed form of Appendix A.4 with ``q_k = q_ν`` is finite only
+        when ``2α/σ_p² - (2α-1)/σ_ν² > 0`` in every action dimension. Always true with a fixed std (σ_ν = σ_p).
+        """
+        if not self.policy.learn_std:
+            return True
+        vector_to_parameters(vector.detach().to(th.float64), self.params)
+        inv_var_nu = th.exp(-2.0 * self.policy.log_std.detach())
+        inv_var_p = th.exp(-2.0 * self.log_std_p)
+        return bool((2.0 * self.alpha * inv_var_p - (2.0 * self.alpha - 1.0) * inv_var_nu > 0).all())
+
     @property
     def informative(self) -> bool:
         """False when every h is 0 (e.g. all returns equal under ``shift_return``): no direction to follow."""
@@ -175,6 +188,8 @@ def optimise_offline(
 
     - ``"divergence"`` (the reference behaviour): a step is acceptable when the bound is finite and
       ``log D <= max_log_divergence``; exactly one such step is taken.
+    - with a learnable std, a step must also keep the next inner iteration's bound finite
+      (:meth:`RenyiBoundObjective.admissible`).
     - ``"bound"``: a step is acceptable when it lowers the bound; up to ``max_offline_iterations`` steps,
       stopping at the first gradient for which no halving (up to ``max_halvings``) helps.
 
@@ -202,7 +217,7 @@ def optimise_offline(
         for _ in range(max_halvings + 1):
             candidate = current - fraction * step_size * direction
             candidate_terms, _ = objective.evaluate(candidate)
-            if bool(th.isfinite(candidate_terms.log_bound)):
+            if bool(th.isfinite(candidate_terms.log_bound)) and objective.admissible(candidate):
                 if step_rule == "divergence":
                     accepted = bool(candidate_terms.log_divergence <= max_log_divergence)
                 else:

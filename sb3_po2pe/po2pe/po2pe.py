@@ -341,6 +341,10 @@ class PO2PE(OnPolicyAlgorithm):
 
             callback.update_locals(locals())
             if not callback.on_step():
+                # stopped mid-batch: keep the env's current observation and make the next batch start afresh
+                self._last_obs = new_obs  # type: ignore[assignment]
+                self._last_episode_starts = dones
+                self._episode_steps = np.ones(env.num_envs, dtype=np.int64)
                 return False
             self._update_info_buffer(infos, dones)
             n_steps += 1
