@@ -122,11 +122,6 @@ class EpisodeCollector:
         """Every environment has delivered its quota."""
         return self._remaining == 0
 
-    @property
-    def kept(self) -> np.ndarray:
-        """Episodes kept so far, per environment."""
-        return self.quota - np.array(self._owed)
-
     def add(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray) -> None:
         """Record one vectorised step (``obs`` is the observation the actions were taken in)."""
         for i in self._recording:

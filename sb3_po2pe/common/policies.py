@@ -10,6 +10,7 @@ from stable_baselines3.common.preprocessing import get_action_dim, is_image_spac
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor, create_mlp
 from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
+from torch.nn.utils import vector_to_parameters
 
 
 class GaussianPolicy(BasePolicy):
@@ -135,6 +136,14 @@ class GaussianPolicy(BasePolicy):
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         return self(observation, deterministic=deterministic)
 
+    def mean_actions_at(self, vector: th.Tensor, obs: th.Tensor) -> th.Tensor:
+        """
+        ``μ_θ(s)`` with the optimised parameters set to the flat ``vector`` (the layout of
+        :meth:`optimised_parameters`); the parameters keep that value afterwards.
+        """
+        vector_to_parameters(vector, self.optimised_parameters())
+        return self.mean_actions(obs)
+
     def optimised_parameters(self) -> list[nn.Parameter]:
         """The parameters PO²PE optimises, in a fixed order (mean network, then log-std if learnable)."""
         params = [*self.features_extractor.parameters(), *self.mean_net.parameters()]
@@ -159,8 +168,7 @@ class GaussianPolicy(BasePolicy):
         obs_dim = weight.shape[0]
 
         def mean_fn(obs: np.ndarray) -> np.ndarray:
-            flat = obs.reshape(obs.shape[0], obs_dim)
-            out = flat @ weight
+            out = (obs if obs.ndim == 2 else obs.reshape(obs.shape[0], obs_dim)) @ weight
             if bias is not None:
                 out += bias
             return out

@@ -120,8 +120,7 @@ class RenyiBoundObjective:
 
     def mean_actions(self, vector: th.Tensor) -> th.Tensor:
         """Means of the policy with flat parameters ``vector`` at every stored state."""
-        vector_to_parameters(vector, self.params)
-        return self.policy.mean_actions(self.observations)
+        return self.policy.mean_actions_at(vector, self.observations)
 
     def trajectory_log_density(self, mean: th.Tensor, log_std: th.Tensor) -> th.Tensor:
         """``log q(τ) = Σ_t log π(a_t|s_t)`` for every stored trajectory (eq. 3.11)."""

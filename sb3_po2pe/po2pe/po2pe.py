@@ -423,13 +423,10 @@ class PO2PE(OnPolicyAlgorithm):
     ) -> float:
         """Mean over ``observations`` of ``KL(π_p(.|s) || π_q(.|s))``: the step in policy space."""
         policy64 = self._float64_policy()
-        params = policy64.optimised_parameters()
         obs = th.as_tensor(observations)
         with th.no_grad():
-            vector_to_parameters(th.as_tensor(params_p, dtype=th.float64), params)
-            mean_p = policy64.mean_actions(obs)
-            vector_to_parameters(th.as_tensor(params_q, dtype=th.float64), params)
-            mean_q = policy64.mean_actions(obs)
+            mean_p = policy64.mean_actions_at(th.as_tensor(params_p, dtype=th.float64), obs)
+            mean_q = policy64.mean_actions_at(th.as_tensor(params_q, dtype=th.float64), obs)
             kl = gaussian_kl(mean_p, th.as_tensor(log_std_p), mean_q, th.as_tensor(log_std_q))
         return float(kl.mean())
 
