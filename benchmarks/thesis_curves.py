@@ -1,14 +1,18 @@
 """
-PO²PE learning curves on the thesis's tasks with the settings of ``zoo_hyperparams/po2pe.yml``, several seeds,
-summarised at a few iterations (mean and min-max across seeds of the batch's mean return).
+Learning curves of PO²PE or POIS on the thesis's tasks with the settings of ``zoo_hyperparams/<algo>.yml``, several
+seeds, summarised at a few iterations (mean with a 95 % bootstrap interval, and min-max across seeds of the batch's
+mean return).
 
 Usage::
 
     python benchmarks/thesis_curves.py --env RllabCartPole-v0 --seeds 0 19 42 66 72 --iterations 50
     python benchmarks/thesis_curves.py --env RllabSwimmer-v5 --seeds 0 --iterations 50 -params log_std_init=-0.6
     python benchmarks/thesis_curves.py --env RllabCartPole-v0 --seeds 0 --env-kwargs normalized_actions=false
+    python benchmarks/thesis_curves.py --algo pois --env RllabCartPole-v0 --seeds 0 3 11 --iterations 50
+    python benchmarks/thesis_curves.py --algo pois --conf pois_cartpole_n50.yml --env RllabCartPole-v0 --seeds 0
 
-One csv per seed is written to ``--output`` (default ``runs/thesis_curves/<env>/seed_<s>.csv``).
+One csv per seed is written to ``--output`` (default ``runs/thesis_curves/<algo>/<env>/seed_<s>.csv``; PO²PE's
+default stays ``runs/thesis_curves/<env>/``).
 """
 
 import argparse
@@ -22,15 +26,19 @@ import yaml
 from stable_baselines3.common.logger import CSVOutputFormat, Logger
 
 import sb3_po2pe  # noqa: F401  (registers the tasks)
-from sb3_po2pe import PO2PE
+from sb3_po2pe import PO2PE, POIS
+from sb3_po2pe.common.episodic_algorithm import EpisodicAlgorithm
 
-ZOO_FILE = os.path.join(os.path.dirname(__file__), os.pardir, "zoo_hyperparams", "po2pe.yml")
-#: keys of a zoo entry that are the zoo's, not PO2PE's
+ZOO_DIR = os.path.join(os.path.dirname(__file__), os.pardir, "zoo_hyperparams")
+ZOO_FILE = os.path.join(ZOO_DIR, "po2pe.yml")
+#: the algorithms this script runs, by their zoo names
+ALGORITHMS: dict[str, type[EpisodicAlgorithm]] = {"po2pe": PO2PE, "pois": POIS}
+#: keys of a zoo entry that are the zoo's, not the algorithm's
 ZOO_ONLY = ("n_timesteps", "policy", "n_envs", "callback", "env_kwargs", "env_wrapper", "normalize")
 
 
 def thesis_settings(env_id: str, conf_file: str = ZOO_FILE) -> tuple[str, dict[str, Any], dict[str, Any]]:
-    """The policy, PO2PE keyword arguments and env keyword arguments of the zoo entry for ``env_id``."""
+    """The policy, algorithm keyword arguments and env keyword arguments of the zoo entry for ``env_id``."""
     with open(conf_file) as file_handler:
         entries = yaml.safe_load(file_handler)
     if env_id not in entries:
@@ -45,15 +53,22 @@ def thesis_settings(env_id: str, conf_file: str = ZOO_FILE) -> tuple[str, dict[s
 
 
 def run(
-    env_id: str, seed: int, iterations: int, csv_path: str, overrides: dict[str, Any], extra_env_kwargs: dict[str, Any]
+    env_id: str,
+    seed: int,
+    iterations: int,
+    csv_path: str,
+    overrides: dict[str, Any],
+    extra_env_kwargs: dict[str, Any],
+    algo: str = "po2pe",
+    conf_file: str = ZOO_FILE,
 ) -> np.ndarray:
     """Mean batch return at every iteration of one seed."""
-    policy, kwargs, env_kwargs = thesis_settings(env_id)
+    policy, kwargs, env_kwargs = thesis_settings(env_id, conf_file)
     env_kwargs.update(extra_env_kwargs)
     if "log_std_init" in overrides:
         kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), "log_std_init": overrides.pop("log_std_init")}
     kwargs.update(overrides)
-    model = PO2PE(policy, gym.make(env_id, **env_kwargs), seed=seed, **kwargs)
+    model = ALGORITHMS[algo](policy, gym.make(env_id, **env_kwargs), seed=seed, **kwargs)
     model.set_logger(Logger(None, [CSVOutputFormat(csv_path)]))
     returns = []
     for i in range(iterations):
@@ -72,6 +87,8 @@ def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, n_resamples: int 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--algo", default="po2pe", choices=sorted(ALGORITHMS))
+    parser.add_argument("--conf", default=None, help="zoo file (default zoo_hyperparams/<algo>.yml); a bare name is ours")
     parser.add_argument("--env", default="RllabCartPole-v0")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 19, 42, 66, 72])
     parser.add_argument("--iterations", type=int, default=50)
@@ -82,18 +99,24 @@ def main() -> None:
     args = parser.parse_args()
     overrides = {k: yaml.safe_load(v) for k, v in (p.split("=", 1) for p in args.params)}
     env_kwargs = {k: yaml.safe_load(v) for k, v in (p.split("=", 1) for p in args.env_kwargs)}
-    output = args.output or os.path.join("runs", "thesis_curves", args.env)
+    conf_file = args.conf or f"{args.algo}.yml"
+    if not os.path.exists(conf_file):
+        conf_file = os.path.join(ZOO_DIR, conf_file)
+    default_output = os.path.join("runs", "thesis_curves", *([] if args.algo == "po2pe" else [args.algo]), args.env)
+    output = args.output or default_output
     os.makedirs(output, exist_ok=True)
 
     curves = []
     for seed in args.seeds:
         start = time.time()
-        curve = run(args.env, seed, args.iterations, os.path.join(output, f"seed_{seed}.csv"), dict(overrides), env_kwargs)
+        csv_path = os.path.join(output, f"seed_{seed}.csv")
+        curve = run(args.env, seed, args.iterations, csv_path, dict(overrides), env_kwargs, args.algo, conf_file)
         curves.append(curve)
         points = " ".join(f"{c}:{curve[c - 1]:.1f}" for c in args.checkpoints if c <= len(curve))
         print(f"seed {seed}: {points}  ({time.time() - start:.0f} s)", flush=True)
     table = np.array(curves)
-    print(f"\n{args.env} {env_kwargs or ''}, {len(args.seeds)} seeds {args.seeds}, overrides {overrides or 'none'}")
+    print(f"\n{args.algo} {args.env} {env_kwargs or ''}, {os.path.basename(conf_file)}, {len(args.seeds)} seeds {args.seeds}")
+    print(f"overrides {overrides or 'none'}")
     print("| iteration | mean [95% bootstrap c.i.] | min | max |\n|---|---|---|---|")
     rng = np.random.default_rng(0)
     for c in args.checkpoints:

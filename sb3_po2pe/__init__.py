@@ -2,8 +2,9 @@ import os
 
 from sb3_po2pe import envs  # noqa: F401  (registers the thesis's tasks with Gymnasium)
 from sb3_po2pe.po2pe import PO2PE
+from sb3_po2pe.pois import POIS
 
 with open(os.path.join(os.path.dirname(__file__), "version.txt")) as file_handler:
     __version__ = file_handler.read().strip()
 
-__all__ = ["PO2PE", "__version__"]
+__all__ = ["PO2PE", "POIS", "__version__"]

@@ -15,6 +15,7 @@ Conventions:
 """
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -57,6 +58,47 @@ def gaussian_kl(mean_p: th.Tensor, log_std_p: th.Tensor, mean_q: th.Tensor, log_
     return kl.sum(dim=-1)
 
 
+def log_gaussian_power_integral(
+    means: Sequence[th.Tensor], log_stds: Sequence[th.Tensor], powers: Sequence[float]
+) -> th.Tensor:
+    """
+    ``log ∫ Π_i N(a; μ_i, σ_i²)^(λ_i) da`` for diagonal Gaussians whose powers add up to one (``Σ_i λ_i = 1``),
+    per action dimension and summed over dimensions (the covariances being diagonal, the integral is a product
+    of one-dimensional ones). Both Gaussian closed forms of the package are of this kind: the confidence term of
+    Theorem 4.4.1 (Appendix A.4, :func:`log_gaussian_penalty_integral`) and the exponentiated Rényi divergence
+    of Definition 3.6.1 (:func:`log_gaussian_renyi`).
+
+    The integrand is ``C · exp(-M a² / 2 + b a - c / 2)`` with precisions weighted by the powers,
+    ``l_i = λ_i / σ_i²`` and ``M = Σ_i l_i``. The completed square of Appendix A.4, ``(b² / M - c) / 2``, is written
+    here through mean *differences* only, ``-(1 / 2M) Σ_{i<j} l_i l_j (μ_i - μ_j)²``, which has no cancellation
+    for large means; the normalising constants leave ``-Σ_i λ_i log σ_i - ½ log M``. Where ``M <= 0`` the
+    integral diverges and ``+inf`` is returned.
+
+    :param means: the means ``μ_i``, each of shape ``(..., A)`` (broadcastable to each other)
+    :param log_stds: the log-stds ``log σ_i``, broadcastable to the means
+    :param powers: the powers ``λ_i`` (negative ones allowed), adding up to one
+    :return: the log-integral, shape ``(...)``
+    """
+    if not math.isclose(sum(powers), 1.0, abs_tol=1e-12):
+        raise ValueError(f"powers must add up to one (the integral is finite only then), got {tuple(powers)}")
+    precisions = [lam * th.exp(-2.0 * log_std) for lam, log_std in zip(powers, log_stds, strict=True)]
+    m = sum(precisions[1:], precisions[0])  # Appendix A.4: M = 4Σ_μ^-1 - Σ_φ^-1 - 2Σ_ν^-1 for the penalty, α = 2
+    finite = m > 0
+    m_safe = th.where(finite, m, th.ones_like(m))
+    cross = sum(
+        precisions[i] * precisions[j] * (means[i] - means[j]).pow(2)
+        for i in range(len(means))
+        for j in range(i + 1, len(means))
+    )
+    # Appendix A.4: |Σ_φ|^½ |Σ_ν| / (|Σ_μ|² |M|^½) · exp((b^T M^-1 b - c) / 2), for any powers adding up to one
+    # summed from the second term on, then the first: the order of the earlier, PO²PE-only closed form (same bits)
+    norm_terms = [-lam * log_std for lam, log_std in zip(powers, log_stds, strict=True)]
+    log_norm = sum(norm_terms[1:], th.zeros_like(norm_terms[0])) + norm_terms[0]
+    log_c = log_norm - 0.5 * th.log(m_safe) - cross / (2.0 * m_safe)
+    log_c = th.where(finite, log_c, th.full_like(log_c, math.inf))
+    return log_c.sum(dim=-1)
+
+
 def log_gaussian_penalty_integral(
     mean_p: th.Tensor,
     log_std_p: th.Tensor,
@@ -71,13 +113,8 @@ def log_gaussian_penalty_integral(
 
     ``log ∫ p(a)^(2α) / (q_k(a) · q_ν(a)^(2(α-1))) da``  (Appendix A.4; α = 2 gives ``p^4 / (q_k q_ν^2)``),
 
-    computed per action dimension and summed over dimensions (a product of one-dimensional integrals,
-    the covariances being diagonal). The powers of the three densities add up to one, so the integrand
-    is ``C · exp(-x^T M x / 2 + b^T x - c / 2)`` with precisions weighted by ``λ = (2α, -1, -2(α-1))``:
-    ``M = Σ_i λ_i / σ_i²``. The completed square of Appendix A.4, ``(b^T M^-1 b - c) / 2``, is written
-    here through mean *differences* only, ``-(1 / 2M) Σ_{i<j} l_i l_j (μ_i - μ_j)²`` with ``l_i = λ_i / σ_i²``,
-    which has no cancellation for large means. Where ``M <= 0`` the integral diverges and ``+inf`` is
-    returned.
+    the :func:`log_gaussian_power_integral` with powers ``(2α, -1, -2(α-1))``, which add up to one. Where
+    ``M = 2α/σ_p² - 1/σ_k² - 2(α-1)/σ_ν² <= 0`` the integral diverges and ``+inf`` is returned.
 
     :param mean_p: target means, shape ``(..., A)``
     :param log_std_p: target log-stds, broadcastable
@@ -88,21 +125,9 @@ def log_gaussian_penalty_integral(
     :param alpha: the moment order α > 1
     :return: the log-integral, shape ``(...)``
     """
-    l_p = 2.0 * alpha * th.exp(-2.0 * log_std_p)
-    l_k = -th.exp(-2.0 * log_std_k)
-    l_nu = -2.0 * (alpha - 1.0) * th.exp(-2.0 * log_std_nu)
-    m = l_p + l_k + l_nu  # Appendix A.4: M = 4Σ_μ^-1 - Σ_φ^-1 - 2Σ_ν^-1 for α = 2
-    finite = m > 0
-    m_safe = th.where(finite, m, th.ones_like(m))
-    cross = (
-        l_p * l_k * (mean_p - mean_k).pow(2) + l_p * l_nu * (mean_p - mean_nu).pow(2) + l_k * l_nu * (mean_k - mean_nu).pow(2)
+    return log_gaussian_power_integral(
+        (mean_p, mean_k, mean_nu), (log_std_p, log_std_k, log_std_nu), (2.0 * alpha, -1.0, -2.0 * (alpha - 1.0))
     )
-    # Appendix A.4: |Σ_φ|^½ |Σ_ν| / (|Σ_μ|² |M|^½) · exp((b^T M^-1 b - c) / 2), generalised to α
-    log_c = (
-        log_std_k + 2.0 * (alpha - 1.0) * log_std_nu - 2.0 * alpha * log_std_p - 0.5 * th.log(m_safe) - cross / (2.0 * m_safe)
-    )
-    log_c = th.where(finite, log_c, th.full_like(log_c, math.inf))
-    return log_c.sum(dim=-1)
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -307,3 +332,139 @@ def improvement_operator(log_density: th.Tensor, log_h: th.Tensor, log_cell: th.
     if log_cell is None:
         log_cell = th.zeros_like(unnormalised)
     return unnormalised - th.logsumexp(unnormalised + log_cell, dim=-1)
+
+
+# ---------------------------------------------------------------------------------------------------
+# POIS: Policy Optimization via Importance Sampling (thesis §3.7.4; Metelli et al., NeurIPS 2018)
+# ---------------------------------------------------------------------------------------------------
+# The thesis's §3.7.4 numbers none of its equations: the comments cite the section and the POIS paper
+# ("Policy Optimization via Importance Sampling", Metelli, Papini, Faccio and Restelli, NeurIPS 2018).
+# The roles are those of the paper, reversed with respect to PO²PE: the batch was collected with the
+# *behavioural* policy π_θ, and the *target* π_θ' is the candidate being optimised. The "max-d2" surrogate,
+# the one the thesis's runs used, as the authors' code computes it:
+#
+#     L(θ'/θ) = Ĵ(θ'/θ) - R · sqrt((1 - δ)/δ · d̂_2(p_θ' ‖ p_θ) / N),   Ĵ = (1/N) Σ_i w_i R_i,   R = max_i |R_i|,
+#
+# with whole-trajectory weights w_i = p_θ'(τ_i) / p_θ(τ_i) (eq. 3.11: only the policy terms remain) and d̂_2
+# the per-state closed forms multiplied along every trajectory and averaged (the thesis writes per-decision
+# weights and the Σ_t c_t form of the journal version; docs/pois.md, "Where we follow the original code").
+
+#: Surrogates of :func:`pois_bound`: the penalty scaled by max |R| (the thesis's), by the std of R, or none.
+POIS_BOUNDS = ("max-d2", "std-d2", "J")
+
+
+def log_gaussian_renyi(
+    mean_p: th.Tensor, log_std_p: th.Tensor, mean_q: th.Tensor, log_std_q: th.Tensor, alpha: float = 2.0
+) -> th.Tensor:
+    """
+    ``log d_α(P‖Q) = D_α(P‖Q)`` (Definition 3.6.1, ``D_α = 1/(α-1) · log ∫ p^α q^(1-α)``) between diagonal
+    Gaussians, per state: the :func:`log_gaussian_power_integral` with powers ``(α, 1 - α)``, over ``α - 1``.
+
+    In one dimension, ``D_α = α (μ_p - μ_q)² / (2 σ_α²) - 1/(2(α-1)) · log(σ_α² / (σ_p^(2(1-α)) σ_q^(2α)))`` with
+    ``σ_α² = α σ_q² + (1 - α) σ_p²`` (the closed form the POIS paper uses); it is finite only where ``σ_α² > 0``
+    (α = 2: ``σ_p² < 2 σ_q²``), ``+inf`` elsewhere. With equal stds, ``D_2 = Σ_a (μ_p - μ_q)² / σ²``.
+
+    :param mean_p: means of P (the target), shape ``(..., A)``
+    :param log_std_p: its log-stds, broadcastable
+    :param mean_q: means of Q (the behavioural policy)
+    :param log_std_q: its log-stds
+    :param alpha: the order α > 1
+    :return: ``D_α`` per state, shape ``(...)``
+    """
+    if not alpha > 1.0:
+        raise ValueError(f"alpha must be > 1 (the order of the Rényi divergence), got {alpha!r}")
+    log_integral = log_gaussian_power_integral((mean_p, mean_q), (log_std_p, log_std_q), (alpha, 1.0 - alpha))
+    return log_integral / (alpha - 1.0)
+
+
+def log_empirical_renyi(log_d_steps: th.Tensor, episode_index: th.Tensor, n_trajectories: int) -> th.Tensor:
+    """
+    ``log d̂_2(p_θ' ‖ p_θ) = log (1/N) Σ_i Π_t d_2(π_θ'(·|s_t^i) ‖ π_θ(·|s_t^i))``: the sample estimate of the
+    divergence between trajectory distributions that POIS penalises (POIS paper §5.1, control-based POIS; the
+    authors' code logs it as ``EmpiricalD2``): the per-state closed forms of :func:`log_gaussian_renyi` multiplied
+    along each trajectory, then averaged over the trajectories. It is the mean of ``E[w_i² | s_0, s_1, ...]``, hence
+    unbiased for ``d_2`` when the states do not depend on the actions (the thesis's §3.7.4 writes the plain sample
+    mean of ``w_i²`` instead).
+
+    :param log_d_steps: shape ``(T,)``, ``log d_2`` at every stored state (``+inf`` where it diverges)
+    :param episode_index: shape ``(T,)``
+    :param n_trajectories: N
+    :return: scalar ``log d̂_2``
+    """
+    return log_mean_exp(trajectory_sums(log_d_steps, episode_index, n_trajectories))
+
+
+def importance_weighted_mean(log_weights: th.Tensor, values: th.Tensor) -> th.Tensor:
+    """
+    ``(1/N) Σ_i w_i x_i`` for weights given by their logs and values of any sign: with ``x_i = R_i`` the importance
+    sampling estimate ``Ĵ(θ'/θ)`` of the target's expected return (thesis §3.7.4, with whole-trajectory weights),
+    unbiased when the weights are ``p_θ'(τ) / p_θ(τ)``. Computed as ``exp(m) · (1/N) Σ_i exp(log w_i - m) x_i``,
+    ``m = max_i log w_i``: exact, with an exact gradient, and no overflow of the terms ``w_i x_i`` (only where
+    ``exp(m)`` itself overflows float64, ``m > 709``, is the result infinite or NaN: a point the line search rejects).
+
+    :param log_weights: shape ``(N,)``
+    :param values: shape ``(N,)``
+    :return: scalar
+    """
+    shift = log_weights.max().detach()
+    return th.exp(shift) * (th.exp(log_weights - shift) * values).mean()
+
+
+def pois_return_scale(returns: th.Tensor, bound: str) -> float:
+    """
+    The return factor of the POIS penalty: ``max_i |R_i|`` for ``"max-d2"`` (the bound on ``‖R‖_∞`` that POIS
+    paper Theorem 4.1 needs, estimated on the batch as the authors' code does), the standard deviation of the
+    returns (population form) for ``"std-d2"``, 0 for ``"J"`` (no penalty).
+    """
+    if bound == "max-d2":
+        return float(returns.abs().max())
+    if bound == "std-d2":
+        return float(returns.std(unbiased=False))
+    if bound == "J":
+        return 0.0
+    raise ValueError(f"bound must be one of {POIS_BOUNDS}, got {bound!r}")
+
+
+class POISTerms(NamedTuple):
+    """The pieces of the POIS surrogate for one candidate target θ' (float64)."""
+
+    bound: th.Tensor  #: L(θ'/θ), maximised
+    is_return: th.Tensor  #: Ĵ(θ'/θ), the importance-weighted return
+    penalty: th.Tensor  #: R · sqrt(c_δ d̂_2 / N)
+    log_d2: th.Tensor  #: log d̂_2(p_θ' ‖ p_θ)
+    log_weights: th.Tensor  #: per-trajectory log w_i
+
+
+def pois_bound(
+    log_target: th.Tensor,
+    log_behavioural: th.Tensor,
+    returns: th.Tensor,
+    log_d_steps: th.Tensor,
+    episode_index: th.Tensor,
+    delta: float,
+    bound: str = "max-d2",
+) -> POISTerms:
+    """
+    The POIS surrogate ``L(θ'/θ) = Ĵ(θ'/θ) - λ sqrt(d̂_2(p_θ' ‖ p_θ) / N)``, ``λ = R sqrt((1 - δ)/δ)`` (thesis §3.7.4;
+    POIS paper Theorem 4.1 and §4.2): with probability at least 1 - δ, the target's expected return is at least
+    the importance-weighted estimate minus this penalty (Cantelli's inequality with ``Var[w R] <= ‖R‖²_∞ d_2``).
+
+    :param log_target: shape ``(N,)``, ``log p_θ'(τ_i)`` (policy terms only; differentiable)
+    :param log_behavioural: shape ``(N,)``, ``log p_θ(τ_i)`` of the policy that collected the batch
+    :param returns: shape ``(N,)``, the returns ``R_i`` (any sign)
+    :param log_d_steps: shape ``(T,)``, ``log d_2(π_θ'(·|s_t) ‖ π_θ(·|s_t))`` at every stored state (differentiable)
+    :param episode_index: shape ``(T,)``
+    :param delta: confidence δ in (0, 1); larger δ gives a smaller penalty
+    :param bound: ``"max-d2"`` (the thesis's), ``"std-d2"`` or ``"J"``, see :func:`pois_return_scale`
+    """
+    n_trajectories = returns.shape[0]
+    log_weights = log_target - log_behavioural
+    is_return = importance_weighted_mean(log_weights, returns)
+    log_d2 = log_empirical_renyi(log_d_steps, episode_index, n_trajectories)
+    scale = pois_return_scale(returns, bound)
+    if scale > 0.0:
+        log_const = math.log(confidence_constant(delta, "cantelli"))
+        penalty = scale * th.exp(0.5 * (log_const + log_d2 - math.log(n_trajectories)))
+    else:
+        penalty = th.zeros_like(is_return)
+    return POISTerms(is_return - penalty, is_return, penalty, log_d2, log_weights)

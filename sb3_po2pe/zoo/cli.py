@@ -3,7 +3,7 @@ Command line: the RL Zoo's own scripts with PO²PE registered.
 
 ``python -m sb3_po2pe.zoo <command> [zoo options]`` (or the ``sb3-po2pe-zoo`` console script) runs
 ``rl_zoo3``'s ``train``, ``enjoy``, ``record_video``, ``plot_train``, ``all_plots`` or
-``plot_from_file`` unchanged, after :func:`~sb3_po2pe.zoo.registration.register` has added PO²PE to
+``plot_from_file`` unchanged, after :func:`~sb3_po2pe.zoo.registration.register` has added PO²PE and POIS to
 the zoo's tables and :mod:`sb3_po2pe` has registered its Gymnasium tasks. Every zoo option passes
 through; only two defaults differ, and only when the option is absent:
 
@@ -37,8 +37,9 @@ DEFAULT_FOLDER = "logs"
 
 USAGE = f"""usage: {PROG} {{{",".join(COMMANDS)}}} [options of the RL Zoo's script]
 
-The RL Zoo's scripts with PO2PE registered (--algo po2pe). Examples:
+The RL Zoo's scripts with PO2PE and POIS registered (--algo po2pe, --algo pois). Examples:
   {PROG} train --algo po2pe --env RllabCartPole-v0
+  {PROG} train --algo pois --env RllabCartPole-v0
   {PROG} train --algo po2pe --env RllabCartPole-v0 -conf po2pe_cartpole_n50.yml
   {PROG} enjoy --algo po2pe --env RllabCartPole-v0 --no-render
   {PROG} plot_train -a po2pe -e RllabCartPole-v0 -f logs -x episodes

@@ -1,4 +1,4 @@
-"""Optuna sampler and converter of PO²PE hyper-parameters for the RL Zoo's ``-optimize``."""
+"""Optuna samplers and converters of PO²PE and POIS hyper-parameters for the RL Zoo's ``-optimize``."""
 
 from typing import TYPE_CHECKING, Any
 
@@ -13,17 +13,22 @@ N_EPISODES_CHOICES = (10, 20, 50, 100)  # n (thesis: 11, 50, 100)
 POWER_CHOICES = (0.1, 0.5, 1.0, 2.0, 4.0)  # β of h = R^β (thesis §5.3, Table B.9)
 CAPACITY_CHOICES = (1, 2, 3, 5)  # C, batches in the memory (thesis: 1)
 
+#: Search space of :func:`sample_pois_params` (with LOG_STD_INIT_RANGE and N_EPISODES_CHOICES).
+POIS_ONE_MINUS_DELTA_RANGE = (1e-2, 0.95)  # δ in [0.05, 0.99] (POIS column of the thesis tables: 0.1 ... 0.99)
+POIS_MAX_OFFLINE_ITERATIONS_CHOICES = (5, 10, 20)  # thesis: 10
 
-def convert_po2pe_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+
+def convert_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
-    Turn the values an Optuna trial sampled (``trial.params``) into PO2PE keyword arguments.
+    Turn the values an Optuna trial sampled (``trial.params``) into keyword arguments of the algorithm (PO2PE or
+    POIS: :func:`convert_po2pe_params` and :func:`convert_pois_params` are this function).
 
-    Used by :func:`sample_po2pe_params` and by the zoo when it loads a trial (``--storage``,
-    ``--study-name``, ``--trial-id``). ``one_minus_delta`` becomes ``delta``; ``log_std_init`` goes
-    into ``policy_kwargs``; every other key is passed through.
+    Used by the samplers and by the zoo when it loads a trial (``--storage``, ``--study-name``, ``--trial-id``).
+    ``one_minus_delta`` becomes ``delta``; ``log_std_init`` goes into ``policy_kwargs``; every other key is passed
+    through.
 
     :param sampled_params: the sampled values, keyed by their Optuna names
-    :return: PO2PE hyper-parameters
+    :return: the algorithm's hyper-parameters
     """
     hyperparams = dict(sampled_params)
     if "one_minus_delta" in hyperparams:
@@ -31,6 +36,10 @@ def convert_po2pe_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     if "log_std_init" in hyperparams:
         hyperparams["policy_kwargs"] = dict(log_std_init=hyperparams.pop("log_std_init"))
     return hyperparams
+
+
+convert_po2pe_params = convert_params
+convert_pois_params = convert_params
 
 
 def sample_po2pe_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
@@ -64,5 +73,32 @@ def sample_po2pe_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addi
             "log_std_init": log_std_init,
             "power": power,
             "capacity": capacity,
+        }
+    )
+
+
+def sample_pois_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
+    """
+    Sample POIS hyper-parameters: δ (through ``1 - δ``, log-uniform), the number of episodes per batch n, the log-std
+    of the (fixed-std) policy and the number of offline iterations. As for PO²PE, the sampled ``policy_kwargs``
+    replace the ones of the yml file during the search.
+
+    :param trial: the Optuna trial
+    :param n_actions: dimension of the action space (unused)
+    :param n_envs: number of environments (unused)
+    :param additional_args: extra information from the zoo (unused)
+    :return: POIS keyword arguments
+    """
+    one_minus_delta = trial.suggest_float("one_minus_delta", *POIS_ONE_MINUS_DELTA_RANGE, log=True)
+    n_episodes = trial.suggest_categorical("n_episodes", list(N_EPISODES_CHOICES))
+    log_std_init = trial.suggest_float("log_std_init", *LOG_STD_INIT_RANGE)
+    max_offline_iterations = trial.suggest_categorical("max_offline_iterations", list(POIS_MAX_OFFLINE_ITERATIONS_CHOICES))
+    trial.set_user_attr("delta", 1.0 - one_minus_delta)
+    return convert_pois_params(
+        {
+            "one_minus_delta": one_minus_delta,
+            "n_episodes": n_episodes,
+            "log_std_init": log_std_init,
+            "max_offline_iterations": max_offline_iterations,
         }
     )

@@ -1,70 +1,92 @@
-"""Make the RL Zoo (rl_zoo3) know PO²PE: algorithm table, Optuna sampler and converter."""
+"""Make the RL Zoo (rl_zoo3) know the package's algorithms: algorithm table, Optuna samplers and converters."""
 
 import importlib
 from typing import Any
 
 #: The name of PO²PE in the zoo (``--algo po2pe``, ``logs/po2pe/``).
 ALGO_NAME = "po2pe"
+#: The names of all the package's algorithms in the zoo (``--algo po2pe``, ``--algo pois``).
+ALGO_NAMES = ("po2pe", "pois")
 
 # zoo modules that bind the shared tables by name at import time
 _ALGO_TABLE_MODULES = ("rl_zoo3.utils", "rl_zoo3", "rl_zoo3.exp_manager", "rl_zoo3.train", "rl_zoo3.enjoy")
 _HYPERPARAMS_TABLE_MODULES = ("rl_zoo3.hyperparams_opt", "rl_zoo3.exp_manager")
 
 
-def _add(table: dict[str, Any], value: Any) -> None:
-    if table.get(ALGO_NAME) is not value:
-        table[ALGO_NAME] = value
+def _entries() -> dict[str, dict[str, Any]]:
+    """For every algorithm name: its class, Optuna sampler and converter, keyed by the zoo table they go into."""
+    from sb3_po2pe import PO2PE, POIS
+    from sb3_po2pe.zoo import hyperparams_opt as opt
+
+    return {
+        "po2pe": {
+            "ALGOS": PO2PE,
+            "HYPERPARAMS_SAMPLER": opt.sample_po2pe_params,
+            "HYPERPARAMS_CONVERTER": opt.convert_po2pe_params,
+        },
+        "pois": {
+            "ALGOS": POIS,
+            "HYPERPARAMS_SAMPLER": opt.sample_pois_params,
+            "HYPERPARAMS_CONVERTER": opt.convert_pois_params,
+        },
+    }
+
+
+def _add(table: dict[str, Any], name: str, value: Any) -> None:
+    if table.get(name) is not value:
+        table[name] = value
+
+
+def _tables(modules: tuple[str, ...], attribute: str) -> list[dict[str, Any]]:
+    tables = []
+    for module_name in modules:
+        table = getattr(importlib.import_module(module_name), attribute, None)
+        if isinstance(table, dict):
+            tables.append(table)
+    return tables
 
 
 def register() -> None:
     """
-    Register PO²PE with the RL Zoo, in place, so that its ``train``, ``enjoy`` and ``record_video``
-    accept ``--algo po2pe``.
+    Register the package's algorithms (PO²PE, POIS) with the RL Zoo, in place, so that its ``train``, ``enjoy`` and
+    ``record_video`` accept ``--algo po2pe`` and ``--algo pois``.
 
     The zoo has no plug-in hook: ``rl_zoo3.utils.ALGOS`` is a dict that ``rl_zoo3``, ``rl_zoo3.train``,
     ``rl_zoo3.exp_manager`` and ``rl_zoo3.enjoy`` import by name, and ``--algo`` takes its choices from
-    it when the arguments are parsed. Adding ``"po2pe"`` to that same dict object before a script
+    it when the arguments are parsed. Adding the names to that same dict object before a script
     parses its arguments is enough; every module that holds the table is updated, should one ever hold
-    a copy. ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER`` and ``HYPERPARAMS_CONVERTER`` get
-    :func:`~sb3_po2pe.zoo.hyperparams_opt.sample_po2pe_params` and
-    :func:`~sb3_po2pe.zoo.hyperparams_opt.convert_po2pe_params`.
+    a copy. ``rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER`` and ``HYPERPARAMS_CONVERTER`` get the samplers and
+    converters of :mod:`sb3_po2pe.zoo.hyperparams_opt`.
 
     Importing :mod:`sb3_po2pe` here also registers the package's Gymnasium tasks (``RllabCartPole-v0``
     and the others) before the zoo looks an environment up. Calling this function twice is harmless.
     """
-    import sb3_po2pe  # noqa: F401  (registers the package's Gymnasium tasks)
-    from sb3_po2pe import PO2PE
-    from sb3_po2pe.zoo.hyperparams_opt import convert_po2pe_params, sample_po2pe_params
-
-    for name in _ALGO_TABLE_MODULES:
-        module = importlib.import_module(name)
-        table = getattr(module, "ALGOS", None)
-        if isinstance(table, dict):
-            _add(table, PO2PE)
-    for name in _HYPERPARAMS_TABLE_MODULES:
-        module = importlib.import_module(name)
-        for attribute, function in (
-            ("HYPERPARAMS_SAMPLER", sample_po2pe_params),
-            ("HYPERPARAMS_CONVERTER", convert_po2pe_params),
-        ):
-            table = getattr(module, attribute, None)
-            if isinstance(table, dict):
-                _add(table, function)
+    entries = _entries()
+    for attribute, modules in (
+        ("ALGOS", _ALGO_TABLE_MODULES),
+        ("HYPERPARAMS_SAMPLER", _HYPERPARAMS_TABLE_MODULES),
+        ("HYPERPARAMS_CONVERTER", _HYPERPARAMS_TABLE_MODULES),
+    ):
+        for table in _tables(modules, attribute):
+            for name, entry in entries.items():
+                _add(table, name, entry[attribute])
 
 
-def is_registered() -> bool:
+def is_registered(names: tuple[str, ...] = ALGO_NAMES) -> bool:
     """
-    :return: whether every zoo table that the scripts read knows PO²PE
+    :param names: the algorithm names to look for (default: all of the package's)
+    :return: whether every zoo table that the scripts read knows these algorithms
     """
     import rl_zoo3.exp_manager
     import rl_zoo3.hyperparams_opt
     import rl_zoo3.train
     import rl_zoo3.utils
 
-    return (
-        ALGO_NAME in rl_zoo3.utils.ALGOS
-        and ALGO_NAME in rl_zoo3.train.ALGOS
-        and ALGO_NAME in rl_zoo3.exp_manager.ALGOS
-        and ALGO_NAME in rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER
-        and ALGO_NAME in rl_zoo3.hyperparams_opt.HYPERPARAMS_CONVERTER
-    )
+    tables: list[dict[str, Any]] = [
+        rl_zoo3.utils.ALGOS,
+        rl_zoo3.train.ALGOS,
+        rl_zoo3.exp_manager.ALGOS,
+        rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER,
+        rl_zoo3.hyperparams_opt.HYPERPARAMS_CONVERTER,
+    ]
+    return all(name in table for name in names for table in tables)
