@@ -24,10 +24,10 @@ pytest.importorskip("rl_zoo3")
 pytest.importorskip("optuna")
 
 import sb3_po2pe  # noqa: F401  (registers the package's tasks)
-from sb3_po2pe import PO2PE
+from sb3_po2pe import PO2PE, POIS
 from sb3_po2pe.zoo import cli, conf_file, hyperparams_dir, is_registered, register
 from sb3_po2pe.zoo.callbacks import StopTrainingOnMaxIterations
-from sb3_po2pe.zoo.hyperparams_opt import convert_po2pe_params, sample_po2pe_params
+from sb3_po2pe.zoo.hyperparams_opt import convert_po2pe_params, convert_pois_params, sample_po2pe_params, sample_pois_params
 from sb3_po2pe.zoo.paths import ENV_VAR
 from sb3_po2pe.zoo.policies import LinearActorCriticPolicy
 
@@ -38,6 +38,8 @@ DEFAULT_ENV = "Pendulum-v1"
 #: a task of Gymnasium's (always registered) for the enjoy / plot / optimize runs
 PLAIN_ENV = "InvertedDoublePendulum-v5"
 TIMEOUT = 300
+#: the package's algorithms, whose batches are complete episodes
+EPISODIC = ("po2pe", "pois")
 
 
 def _entries() -> list[tuple[str, str]]:
@@ -121,7 +123,7 @@ def _entry_arguments(filename: str, key: str, log_folder: Path) -> list[str]:
     algo, env_id = _algo(filename), _env_id(key)
     arguments = ["train", "--algo", algo, "--env", env_id, "-conf", str(ZOO_DIR / filename), "-f", str(log_folder)]
     arguments += ["--seed", "0", "--eval-freq", "-1", "--num-threads", "1"]
-    if algo == "po2pe":
+    if algo in EPISODIC:
         # one batch of 2 episodes (a batch is never cut short: -n 1 stops after the first one)
         arguments += ["-n", "1", "-params", "n_episodes:2"]
     else:
@@ -164,7 +166,7 @@ def test_entry_trains_one_iteration(entry: tuple[str, str], entry_runs: dict) ->
     run_folder = log_folder / algo / f"{env_id}_1"
     assert (run_folder / f"{env_id}.zip").is_file()
     assert (run_folder / env_id / "config.yml").is_file()
-    if algo == "po2pe":
+    if algo in EPISODIC:
         episodes = _monitor(run_folder)
         assert len(episodes) == 2  # one batch of n_episodes = 2
         assert episodes["l"].max() <= 500
@@ -220,6 +222,21 @@ TRPO_TABLES = {
     ("trpo_cartpole_n50.yml", "RllabCartPole-v0"): ("B.7", 1000, 50, 0.001, -1.0),
     ("trpo_cartpole_n11.yml", "RllabCartPole-v0"): ("B.8", 5000, 11, 0.001, -1.0),
 }
+# (file, key): (table, iterations, n, δ, log-std)
+POIS_TABLES = {
+    ("pois.yml", "RllabCartPole-v0"): ("B.1", 500, 100, 0.4, -1.0),
+    ("pois.yml", "RllabInvertedDoublePendulum-v5"): ("B.2", 500, 100, 0.1, -1.0),
+    ("pois.yml", "InvertedDoublePendulum-v5"): ("B.2", 500, 100, 0.1, -1.0),
+    ("pois.yml", "RllabMountainCar-v0"): ("B.3", 500, 100, 0.9, -1.0),
+    ("pois.yml", "RllabSwimmer-v5"): ("B.4", 500, 100, 0.8, -1.0),
+    ("pois.yml", "Swimmer-v5"): ("B.4", 500, 100, 0.8, -1.0),
+    ("pois.yml", "RllabHopper-v5"): ("B.5", 500, 100, 0.99, -0.5),
+    ("pois.yml", "Hopper-v5"): ("B.5", 500, 100, 0.99, -0.5),
+    ("pois.yml", "RllabHalfCheetah-v5"): ("B.6", 500, 100, 0.99, -0.03),
+    ("pois.yml", "HalfCheetah-v5"): ("B.6", 500, 100, 0.99, -0.03),
+    ("pois_cartpole_n50.yml", "RllabCartPole-v0"): ("B.7", 1000, 50, 0.4, -1.0),
+    ("pois_cartpole_n11.yml", "RllabCartPole-v0"): ("B.8", 5000, 11, 0.4, -1.0),
+}
 HORIZON = 500
 
 
@@ -235,11 +252,15 @@ def _comment_above(filename: str, key: str) -> str:
 
 
 def test_every_thesis_entry_is_checked() -> None:
-    checked_files = {name for name, _ in PO2PE_TABLES} | {name for name, _ in TRPO_TABLES}
+    tables = set(PO2PE_TABLES) | set(POIS_TABLES) | set(TRPO_TABLES)
+    checked_files = {name for name, _ in tables}
     assert checked_files == {path.name for path in ZOO_FILES} - {"trpo_zoo_mlp.yml"}
     thesis_entries = {entry for entry in ENTRIES if entry[0] in checked_files and entry[1] != "default"}
-    assert thesis_entries == set(PO2PE_TABLES) | set(TRPO_TABLES)
-    assert [key for name, key in ENTRIES if key == "default"] == ["default"]  # po2pe.yml only
+    assert thesis_entries == tables
+    assert sorted(name for name, key in ENTRIES if key == "default") == ["po2pe.yml", "pois.yml"]
+    # POIS runs the thesis's tasks under the same ids as PO²PE
+    pois_ids = {key for name, key in POIS_TABLES if name == "pois.yml"}
+    assert pois_ids == {key for name, key in PO2PE_TABLES if name == "po2pe.yml"}
 
 
 @pytest.mark.parametrize("entry", sorted(PO2PE_TABLES), ids=_entry_id)
@@ -262,6 +283,30 @@ def test_po2pe_entry_holds_its_table(entry: tuple[str, str]) -> None:
     if not key.startswith("Rllab"):
         assert values["env_kwargs"] == {"max_episode_steps": HORIZON}
     assert f"Table {table}" in _comment_above(filename, key)
+
+
+@pytest.mark.parametrize("entry", sorted(POIS_TABLES), ids=_entry_id)
+def test_pois_entry_holds_its_table(entry: tuple[str, str]) -> None:
+    filename, key = entry
+    table, iterations, n_episodes, delta, log_std = POIS_TABLES[entry]
+    values = _load(filename)[key]
+    assert values["policy"] == "LinearPolicy"
+    assert values["n_envs"] == 1
+    assert values["n_episodes"] == n_episodes
+    assert values["delta"] == delta
+    assert _log_std(values) == log_std
+    assert values["max_offline_iterations"] == 10
+    assert (values["bound"], values["line_search"]) == ("max-d2", "parabola")
+    assert values["shift_return"] is False and values["gamma"] == 1.0
+    assert float(values["n_timesteps"]) == iterations * n_episodes * HORIZON
+    assert _max_iterations(values) == iterations
+    if not key.startswith("Rllab"):
+        assert values["env_kwargs"] == {"max_episode_steps": HORIZON}
+    assert f"Table {table}" in _comment_above(filename, key)
+    POIS(values["policy"], "Pendulum-v1", **{k: v for k, v in values.items() if k in POIS_KEYS})  # valid arguments
+
+
+POIS_KEYS = ("n_episodes", "delta", "max_offline_iterations", "bound", "line_search", "shift_return", "gamma")
 
 
 @pytest.mark.parametrize("entry", sorted(TRPO_TABLES), ids=_entry_id)
@@ -310,6 +355,10 @@ def test_register_mutates_the_zoo_tables_in_place() -> None:
     assert rl_zoo3.train.ALGOS["po2pe"] is PO2PE
     assert rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["po2pe"] is sample_po2pe_params
     assert rl_zoo3.exp_manager.HYPERPARAMS_CONVERTER["po2pe"] is convert_po2pe_params
+    assert rl_zoo3.enjoy.ALGOS["pois"] is POIS
+    assert rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["pois"] is sample_pois_params
+    assert rl_zoo3.exp_manager.HYPERPARAMS_CONVERTER["pois"] is convert_pois_params
+    assert is_registered(("pois",)) and not is_registered(("nonsense",))
     assert "trpo" in rl_zoo3.ALGOS  # the zoo's own algorithms stay
 
 
@@ -328,6 +377,7 @@ def test_hyperparams_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Non
     "arguments, expected",
     [
         (["--algo", "po2pe", "--env", "Pendulum-v1"], "po2pe.yml"),  # the zoo ships no po2pe.yml
+        (["--algo", "pois", "--env", "Pendulum-v1"], "pois.yml"),  # nor pois.yml
         (["--algo", "trpo", "--env", "InvertedDoublePendulum-v5"], "trpo.yml"),  # a task of ours
         (["--algo", "trpo", "--env", "CartPole-v1"], None),  # the zoo's tuned entry
         (["--algo", "ppo", "--env", "CartPole-v1"], None),  # no file of ours
@@ -364,7 +414,8 @@ def test_cli_usage(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixtur
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["train", "--help"])
     assert exit_info.value.code == 0
-    assert "po2pe" in capsys.readouterr().out  # --algo choices
+    usage = capsys.readouterr().out
+    assert "po2pe" in usage and "pois" in usage  # --algo choices
 
 
 def test_sampler_and_converter() -> None:
@@ -380,6 +431,14 @@ def test_sampler_and_converter() -> None:
         assert params == convert_po2pe_params(trial.params)  # what --trial-id loads
         assert trial.user_attrs["delta"] == params["delta"]
         PO2PE("LinearPolicy", env, shift_return=True, **params)  # valid hyper-parameters
+        study.tell(trial, 0.0)
+    for _ in range(5):
+        trial = study.ask()
+        params = sample_pois_params(trial, n_actions=1, n_envs=1, additional_args={})
+        assert set(params) == {"delta", "n_episodes", "policy_kwargs", "max_offline_iterations"}
+        assert 0.05 <= params["delta"] < 1.0
+        assert params == convert_pois_params(trial.params)
+        POIS("LinearPolicy", env, **params)
         study.tell(trial, 0.0)
 
 
