@@ -446,8 +446,9 @@ def pois_bound(
 ) -> POISTerms:
     """
     The POIS surrogate ``L(θ'/θ) = Ĵ(θ'/θ) - λ sqrt(d̂_2(p_θ' ‖ p_θ) / N)``, ``λ = R sqrt((1 - δ)/δ)`` (thesis §3.7.4;
-    POIS paper Theorem 4.1 and §4.2): with probability at least 1 - δ, the target's expected return is at least
-    the importance-weighted estimate minus this penalty (Cantelli's inequality with ``Var[w R] <= ‖R‖²_∞ d_2``).
+    POIS paper, Theorem 4.1 and the surrogate built on it): with probability at least 1 - δ, the target's expected
+    return is at least the importance-weighted estimate minus this penalty (Cantelli's inequality with
+    ``Var[w R] <= ‖R‖²_∞ d_2``).
 
     :param log_target: shape ``(N,)``, ``log p_θ'(τ_i)`` (policy terms only; differentiable)
     :param log_behavioural: shape ``(N,)``, ``log p_θ(τ_i)`` of the policy that collected the batch
