@@ -1,6 +1,7 @@
 """
-PO²PE learning curves on the thesis's tasks with the settings of ``zoo_hyperparams/po2pe.yml``, several seeds,
-summarised at a few iterations (mean and min-max across seeds of the batch's mean return).
+Learning curves of PO²PE or POIS on the thesis's tasks with the settings of ``zoo_hyperparams/<algo>.yml``, several
+seeds, summarised at a few iterations (mean with a 95 % bootstrap interval, and min-max across seeds of the batch's
+mean return).
 
 Usage::
 
@@ -8,8 +9,11 @@ Usage::
     python benchmarks/thesis_curves.py --env RllabSwimmer-v5 --seeds 0 --iterations 50 -params log_std_init=-0.6
     python benchmarks/thesis_curves.py --env RllabCartPole-v0 --seeds 0 --env-kwargs normalized_actions=false
     python benchmarks/thesis_curves.py --env RllabCartPole-v0 --seeds 0 --n-envs 100   # native vector env
+    python benchmarks/thesis_curves.py --algo pois --env RllabCartPole-v0 --seeds 0 3 11 --iterations 50
+    python benchmarks/thesis_curves.py --algo pois --conf pois_cartpole_n50.yml --env RllabCartPole-v0 --seeds 0
 
-One csv per seed is written to ``--output`` (default ``runs/thesis_curves/<env>/seed_<s>.csv``).
+One csv per seed is written to ``--output`` (default ``runs/thesis_curves/<algo>/<env>/seed_<s>.csv``; PO²PE's
+default stays ``runs/thesis_curves/<env>/``).
 """
 
 import argparse
@@ -24,11 +28,15 @@ import yaml
 from stable_baselines3.common.logger import CSVOutputFormat, Logger
 
 import sb3_po2pe  # noqa: F401  (registers the tasks)
-from sb3_po2pe import PO2PE, make_vec_env
+from sb3_po2pe import PO2PE, POIS, make_vec_env
+from sb3_po2pe.common.episodic_algorithm import EpisodicAlgorithm
 
 if __package__ in (None, ""):  # run as a script (python benchmarks/thesis_curves.py): the repository on the path
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir))
-from benchmarks.compare.zoo_settings import thesis_settings  # the zoo files, read the zoo's way
+from benchmarks.compare.zoo_settings import thesis_settings, zoo_file  # the zoo files, read the zoo's way
+
+#: the algorithms this script runs, by their zoo names
+ALGORITHMS: dict[str, type[EpisodicAlgorithm]] = {"po2pe": PO2PE, "pois": POIS}
 
 
 def run(
@@ -39,15 +47,17 @@ def run(
     overrides: dict[str, Any],
     extra_env_kwargs: dict[str, Any],
     n_envs: int = 1,
+    algo: str = "po2pe",
+    conf_file: str | None = None,
 ) -> np.ndarray:
     """Mean batch return at every iteration of one seed (``n_envs > 1``: on ``sb3_po2pe.make_vec_env``)."""
-    policy, kwargs, env_kwargs = thesis_settings(env_id)
+    policy, kwargs, env_kwargs = thesis_settings(env_id, conf_file, algo=algo)
     env_kwargs.update(extra_env_kwargs)
     if "log_std_init" in overrides:
         kwargs["policy_kwargs"] = {**kwargs.get("policy_kwargs", {}), "log_std_init": overrides.pop("log_std_init")}
     kwargs.update(overrides)
     env = gym.make(env_id, **env_kwargs) if n_envs == 1 else make_vec_env(env_id, n_envs, seed=seed, env_kwargs=env_kwargs)
-    model = PO2PE(policy, env, seed=seed, **kwargs)
+    model = ALGORITHMS[algo](policy, env, seed=seed, **kwargs)
     model.set_logger(Logger(None, [CSVOutputFormat(csv_path)]))
     returns = []
     for i in range(iterations):
@@ -73,23 +83,30 @@ def main() -> None:
     parser.add_argument("--output", default=None)
     parser.add_argument("-params", nargs="*", default=[], help="overrides, e.g. delta=0.9 log_std_init=-0.6")
     parser.add_argument("--env-kwargs", nargs="*", default=[], help="e.g. normalized_actions=false")
+    parser.add_argument("--algo", default="po2pe", choices=sorted(ALGORITHMS))
+    parser.add_argument("--conf", default=None, help="zoo file (default zoo_hyperparams/<algo>.yml); a bare name is ours")
     parser.add_argument("--n-envs", type=int, default=1, help="environments (> 1: sb3_po2pe.make_vec_env, native if possible)")
     args = parser.parse_args()
     overrides = {k: yaml.safe_load(v) for k, v in (p.split("=", 1) for p in args.params)}
     env_kwargs = {k: yaml.safe_load(v) for k, v in (p.split("=", 1) for p in args.env_kwargs)}
-    output = args.output or os.path.join("runs", "thesis_curves", args.env)
+    conf_file = args.conf or f"{args.algo}.yml"
+    if not os.path.exists(conf_file):
+        conf_file = zoo_file(conf_file)
+    default_output = os.path.join("runs", "thesis_curves", *([] if args.algo == "po2pe" else [args.algo]), args.env)
+    output = args.output or default_output
     os.makedirs(output, exist_ok=True)
 
     curves = []
     for seed in args.seeds:
         start, cpu = time.time(), time.process_time()
         csv_path = os.path.join(output, f"seed_{seed}.csv")
-        curve = run(args.env, seed, args.iterations, csv_path, dict(overrides), env_kwargs, args.n_envs)
+        curve = run(args.env, seed, args.iterations, csv_path, dict(overrides), env_kwargs, args.n_envs, args.algo, conf_file)
         curves.append(curve)
         points = " ".join(f"{c}:{curve[c - 1]:.1f}" for c in args.checkpoints if c <= len(curve))
         print(f"seed {seed}: {points}  ({time.time() - start:.0f} s, cpu {time.process_time() - cpu:.0f} s)", flush=True)
     table = np.array(curves)
-    print(f"\n{args.env} {env_kwargs or ''}, {len(args.seeds)} seeds {args.seeds}, overrides {overrides or 'none'}")
+    print(f"\n{args.algo} {args.env} {env_kwargs or ''}, {os.path.basename(conf_file)}, {len(args.seeds)} seeds {args.seeds}")
+    print(f"overrides {overrides or 'none'}")
     print(f"n_envs {args.n_envs}")
     print("| iteration | mean [95% bootstrap c.i.] | min | max |\n|---|---|---|---|")
     rng = np.random.default_rng(0)

@@ -154,17 +154,15 @@ def conf_path(name: str, conf_name: str | None = None) -> Path:
 
 def register_with_zoo(zoo_algo: str) -> None:
     """
-    Make the zoo know ``zoo_algo``: the package's algorithms through :func:`sb3_po2pe.zoo.register`; POIS is added
-    to the zoo's table here too should the registration not do it.
+    Make the zoo know ``zoo_algo``: the package's algorithms (PO²PE, POIS) through :func:`sb3_po2pe.zoo.register`,
+    the others are the zoo's own.
 
     :param zoo_algo: the zoo's algorithm name
+    :raises ValueError: when the zoo does not know the name even then
     """
     from rl_zoo3.utils import ALGOS
 
     from sb3_po2pe.zoo import register
 
     register()
-    if zoo_algo not in ALGOS:
-        known = {algorithm.zoo_algo: algorithm.model_class for algorithm in ALGORITHMS.values()}
-        check_choice("zoo algorithm", zoo_algo, sorted(known))
-        ALGOS[zoo_algo] = _import(known[zoo_algo])  # the dict the zoo's modules share
+    check_choice("zoo algorithm", zoo_algo, sorted(ALGOS))

@@ -100,22 +100,25 @@ def read_entry(algo: str, env_id: str, conf_file: str | os.PathLike) -> dict[str
     return copy.deepcopy(dict(entry))
 
 
-def thesis_settings(env_id: str, conf_file: str | os.PathLike | None = None) -> tuple[Any, dict[str, Any], dict[str, Any]]:
+def thesis_settings(
+    env_id: str, conf_file: str | os.PathLike | None = None, algo: str = "po2pe"
+) -> tuple[Any, dict[str, Any], dict[str, Any]]:
     """
-    The policy, the model's keyword arguments and the env keyword arguments of a PO²PE zoo entry, pre-processed
+    The policy, the model's keyword arguments and the env keyword arguments of a PO²PE (or POIS) zoo entry, pre-processed
     by the zoo (``policy_kwargs`` evaluated; ``n_timesteps``, ``n_envs``, ``callback``, ``env_kwargs``,
     ``normalize`` and wrappers taken out).
 
     :param env_id: the task
-    :param conf_file: the zoo file (default: ``zoo_hyperparams/po2pe.yml``)
+    :param conf_file: the zoo file (default: ``zoo_hyperparams/<algo>.yml``)
+    :param algo: the zoo's name of the algorithm, ``po2pe`` or ``pois``
     :return: ``(policy, kwargs, env_kwargs)``
     """
-    path = conf_file if conf_file is not None else zoo_file("po2pe.yml")
+    path = conf_file if conf_file is not None else zoo_file(f"{algo}.yml")
     with open(path) as file_handler:
         entries = yaml.safe_load(file_handler) or {}
     if env_id not in entries:
         raise ValueError(f"env: {env_id!r} has no entry in {path}; entries: {sorted(entries)}")
-    manager = experiment_manager("po2pe", env_id, path)
+    manager = experiment_manager(algo, env_id, path)
     with contextlib.redirect_stdout(io.StringIO()):
         entry, _ = manager.read_hyperparameters()
         kwargs, _, _, _ = manager._preprocess_hyperparams(entry)  # the zoo's own pre-processing
