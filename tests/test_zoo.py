@@ -375,7 +375,11 @@ def test_sampler_and_converter() -> None:
     for _ in range(5):
         trial = study.ask()
         params = sample_po2pe_params(trial, n_actions=1, n_envs=1, additional_args={})
-        assert set(params) == {"delta", "step_size", "n_episodes", "policy_kwargs", "power", "capacity"}
+        assert set(params) == {"delta", "step_size", "n_episodes", "policy_kwargs", "power", "capacity"} | {
+            "max_log_divergence",
+            "step_search",
+            "direction",
+        }
         assert 0.4 <= params["delta"] < 1.0
         assert params == convert_po2pe_params(trial.params)  # what --trial-id loads
         assert trial.user_attrs["delta"] == params["delta"]

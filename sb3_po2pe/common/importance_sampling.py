@@ -74,6 +74,34 @@ def gaussian_kl(mean_p: th.Tensor, log_std_p: th.Tensor, mean_q: th.Tensor, log_
     return kl.sum(dim=-1)
 
 
+def linear_gaussian_natural_gradient(
+    weight_gradient: th.Tensor,
+    gram: th.Tensor,
+    log_std: th.Tensor,
+    log_std_gradient: th.Tensor | None = None,
+    damping: float = 1e-6,
+) -> tuple[th.Tensor, th.Tensor | None]:
+    """
+    The natural gradient ``F^-1 g`` of a Gaussian policy with a linear mean ``μ(s) = W x(s)`` (``x`` the flat
+    observation, with a trailing 1 when the mean has a bias) and state-independent stds, ``F`` the Fisher information
+    of the action distribution averaged over the states (as TRPO's metric, beyond the thesis). It is block diagonal:
+    ``E[x xᵀ] / σ_a²`` for the row ``a`` of ``W``, ``2`` for ``log σ_a``, so
+    ``(F^-1 g)_a = σ_a² · g_a · E[x xᵀ]^-1`` and ``(F^-1 g)_{log σ_a} = g_{log σ_a} / 2``.
+
+    :param weight_gradient: the gradient with respect to ``W``, shape ``(A, X)``
+    :param gram: ``E[x xᵀ]`` over the states, shape ``(X, X)``
+    :param log_std: the policy's log-stds, shape ``(A,)``
+    :param log_std_gradient: the gradient with respect to them, if they are optimised
+    :param damping: added to the diagonal of ``E[x xᵀ]``, relative to its mean diagonal element (a constant
+        observation dimension would make it singular)
+    :return: the natural gradient's ``W`` part ``(A, X)`` and log-std part (None without ``log_std_gradient``)
+    """
+    ridge = damping * float(th.diagonal(gram).mean()) + 1e-300
+    regularised = gram + ridge * th.eye(gram.shape[0], dtype=gram.dtype)
+    weight_part = th.linalg.solve(regularised, weight_gradient.T).T * th.exp(2.0 * log_std)[:, None]
+    return weight_part, None if log_std_gradient is None else log_std_gradient / 2.0
+
+
 def log_gaussian_penalty_integral(
     mean_p: th.Tensor,
     log_std_p: th.Tensor,

@@ -11,6 +11,7 @@ import torch as th
 from sb3_po2pe.common.importance_sampling import (
     BoundTerms,
     gaussian_log_density_from_squares,
+    linear_gaussian_natural_gradient,
     log_gaussian_penalty_integral_from_squares,
     log_mixture_density,
     renyi_bound_from_products,
@@ -18,9 +19,16 @@ from sb3_po2pe.common.importance_sampling import (
 )
 from sb3_po2pe.common.memory import BatchMemory
 from sb3_po2pe.common.policies import GaussianPolicy, float64_copy
+from sb3_po2pe.common.validation import check_choice
 
 #: rows of a float32 observation block cast to float64 at a time by the lean objective
 _CAST_ROWS = 8192
+
+STEP_RULES = ("divergence", "bound", "trust_region")
+STEP_SEARCHES = ("halving", "bisection")
+DIRECTIONS = ("gradient", "natural")
+#: bisection steps of ``step_search="bisection"`` after the halving has bracketed the largest acceptable step
+BISECTION_STEPS = 12
 
 
 def objective_log_h(returns: np.ndarray, power: float, shift_return: bool) -> np.ndarray:
@@ -266,6 +274,7 @@ class LinearRenyiBoundObjective(RenyiBoundObjective):
             )
         self._weight, self._bias, self._log_std = layout
         self._point: _Point | None = None
+        self._gram: th.Tensor | None = None
         super().__init__(policy, memory, *args, **kwargs)
 
     def _observation_blocks(self) -> Iterator[th.Tensor]:
@@ -341,6 +350,39 @@ class LinearRenyiBoundObjective(RenyiBoundObjective):
         mean_gradient *= -2.0
         log_std_gradient = grads[3] if self._log_std is not None else None
         return BoundTerms(*(t.detach() for t in terms)), self._parameter_gradient(mean_gradient, log_std_gradient)
+
+    def natural_gradient(self, vector: th.Tensor, grad: th.Tensor) -> th.Tensor:
+        """
+        ``F^-1 grad`` at ``vector``, ``F`` the Fisher information of the policy averaged over the stored states
+        (:func:`~sb3_po2pe.common.importance_sampling.linear_gaussian_natural_gradient`).
+        """
+        if self._gram is None:
+            n_inputs = self.policy.linear_layer().weight.shape[1]
+            size = n_inputs + (1 if self._bias is not None else 0)
+            gram = th.zeros((size, size), dtype=th.float64)
+            for block in self._observation_blocks():
+                gram[:n_inputs, :n_inputs] += block.T @ block
+                if self._bias is not None:
+                    gram[:n_inputs, n_inputs] += block.sum(dim=0)
+            if self._bias is not None:
+                gram[n_inputs, :n_inputs] = gram[:n_inputs, n_inputs]
+                gram[n_inputs, n_inputs] = self.actions.shape[0]
+            self._gram = gram / self.actions.shape[0]
+        n_actions = self.policy.linear_layer().weight.shape[0]
+        weight_gradient = grad[self._weight].reshape(n_actions, -1)
+        if self._bias is not None:
+            weight_gradient = th.cat([weight_gradient, grad[self._bias][:, None]], dim=1)
+        log_std = vector[self._log_std] if self._log_std is not None else self.policy.log_std.detach()
+        log_std_gradient = grad[self._log_std] if self._log_std is not None else None
+        weight_part, log_std_part = linear_gaussian_natural_gradient(weight_gradient, self._gram, log_std, log_std_gradient)
+        natural = th.empty_like(grad)
+        n_weights = self._weight.stop - self._weight.start
+        natural[self._weight] = weight_part[:, : n_weights // n_actions].reshape(-1)
+        if self._bias is not None:
+            natural[self._bias] = weight_part[:, -1]
+        if self._log_std is not None and log_std_part is not None:
+            natural[self._log_std] = log_std_part
+        return natural
 
     def line(self, start: th.Tensor, direction: th.Tensor) -> Callable[[float], BoundTerms]:
         """
@@ -428,6 +470,29 @@ class OfflineResult:
     last_fraction: float  #: ε of the last accepted step (0 when none)
 
 
+def _acceptance(
+    objective: OfflineObjective,
+    current: th.Tensor,
+    search: th.Tensor,
+    step_size: float,
+    terms: BoundTerms,
+    step_rule: str,
+    max_log_divergence: float,
+) -> Callable[[float], bool]:
+    """Whether the step of fraction ε along ``-search`` from ``current`` is acceptable under ``step_rule``."""
+    along = bound_along(objective, current, search)
+
+    def acceptable(fraction: float) -> bool:
+        candidate = along(fraction * step_size)
+        if not bool(th.isfinite(candidate.log_bound)) or not objective.admissible(current - fraction * step_size * search):
+            return False
+        within = bool(candidate.log_divergence <= max_log_divergence)
+        lower = bool(candidate.log_bound < terms.log_bound)
+        return within if step_rule == "divergence" else lower if step_rule == "bound" else within and lower
+
+    return acceptable
+
+
 def optimise_offline(
     objective: OfflineObjective,
     start: th.Tensor,
@@ -436,6 +501,8 @@ def optimise_offline(
     max_log_divergence: float = 88.72,
     max_offline_iterations: int = 10,
     max_halvings: int = 30,
+    step_search: str = "halving",
+    direction: str = "gradient",
 ) -> OfflineResult:
     """
     Normalised gradient descent on the bound (thesis §4.4): ``θ' = θ - ε · ε0 · ∇L / ‖∇L‖`` with ε = 1
@@ -447,15 +514,35 @@ def optimise_offline(
       (:meth:`RenyiBoundObjective.admissible`).
     - ``"bound"``: a step is acceptable when it lowers the bound; up to ``max_offline_iterations`` steps,
       stopping at the first gradient for which no halving (up to ``max_halvings``) helps.
+    - ``"trust_region"`` (beyond the thesis): both, a step must lower the bound and keep
+      ``log D <= max_log_divergence``; up to ``max_offline_iterations`` steps, as ``"bound"``.
+
+    Beyond the thesis, ``step_search="bisection"`` refines the step the halving found (acceptable, its double not)
+    by :data:`BISECTION_STEPS` bisections on ε, to the largest acceptable one within ``2^-12``: it steps (nearly)
+    exactly to the threshold instead of up to a factor 2 short of it. ``direction="natural"`` follows the natural
+    gradient (the objective's ``natural_gradient``, e.g. :meth:`LinearRenyiBoundObjective.natural_gradient`)
+    instead of the gradient, normalised the same way.
 
     :param objective: the bound as a function of ν
     :param start: the behavioural parameters to start from
     :param step_size: ε0
-    :param step_rule: ``"divergence"`` or ``"bound"``
-    :param max_log_divergence: threshold of the divergence rule
-    :param max_offline_iterations: steps of the bound rule
+    :param step_rule: ``"divergence"``, ``"bound"`` or ``"trust_region"``
+    :param max_log_divergence: threshold of the divergence and trust-region rules
+    :param max_offline_iterations: steps of the bound and trust-region rules
     :param max_halvings: halvings allowed per step
+    :param step_search: ``"halving"`` or ``"bisection"`` (not with ``"bound"``)
+    :param direction: ``"gradient"`` or ``"natural"``
+    :raises ValueError: on an unknown rule, search or direction, bisection with the bound rule, or a natural
+        gradient the objective cannot compute
     """
+    check_choice("step_rule", step_rule, STEP_RULES)
+    check_choice("step_search", step_search, STEP_SEARCHES)
+    check_choice("direction", direction, DIRECTIONS)
+    if step_search == "bisection" and step_rule == "bound":
+        raise ValueError("step_search: 'bisection' needs a divergence threshold (step_rule 'divergence' or 'trust_region')")
+    natural_gradient = getattr(objective, "natural_gradient", None)
+    if direction == "natural" and not callable(natural_gradient):
+        raise ValueError(f"direction: 'natural' needs an objective with natural_gradient, not {type(objective).__name__}")
     current = start.detach().to(th.float64).clone()
     initial: BoundTerms | None = None
     n_steps = n_halvings = 0
@@ -464,28 +551,31 @@ def optimise_offline(
         terms, grad = objective.evaluate(current, with_grad=True)
         initial = terms if initial is None else initial
         assert grad is not None
+        if direction == "natural":
+            assert natural_gradient is not None
+            grad = natural_gradient(current, grad)
         norm = float(grad.norm())
         if not math.isfinite(norm) or norm == 0.0:
             break
-        direction = grad / norm
-        along = bound_along(objective, current, direction)
+        search = grad / norm
+        acceptable = _acceptance(objective, current, search, step_size, terms, step_rule, max_log_divergence)
         fraction = 1.0
         accepted = False
         for _ in range(max_halvings + 1):
-            candidate = current - fraction * step_size * direction
-            candidate_terms = along(fraction * step_size)
-            if bool(th.isfinite(candidate_terms.log_bound)) and objective.admissible(candidate):
-                if step_rule == "divergence":
-                    accepted = bool(candidate_terms.log_divergence <= max_log_divergence)
-                else:
-                    accepted = bool(candidate_terms.log_bound < terms.log_bound)
+            accepted = acceptable(fraction)
             if accepted:
                 break
             fraction /= 2.0
             n_halvings += 1
         if not accepted:
             break
-        current = candidate
+        if step_search == "bisection" and fraction < 1.0:
+            low, high = fraction, 2.0 * fraction
+            for _ in range(BISECTION_STEPS):
+                middle = 0.5 * (low + high)
+                low, high = (middle, high) if acceptable(middle) else (low, middle)
+            fraction = low
+        current = current - fraction * step_size * search
         n_steps += 1
         last_fraction = fraction
     assert initial is not None

@@ -12,11 +12,16 @@ from sb3_po2pe.common.importance_sampling import CONFIDENCE_FORMS, LOG_FLOAT32_M
 from sb3_po2pe.common.memory import Batch, BatchMemory
 from sb3_po2pe.common.policies import GaussianPolicy
 from sb3_po2pe.common.validation import check_choice, check_integer, check_real
-from sb3_po2pe.po2pe.offline_optimisation import bound_objective, optimise_offline
+from sb3_po2pe.po2pe.offline_optimisation import (
+    DIRECTIONS,
+    STEP_RULES,
+    STEP_SEARCHES,
+    bound_objective,
+    linear_parameter_layout,
+    optimise_offline,
+)
 
 SelfPO2PE = TypeVar("SelfPO2PE", bound="PO2PE")
-
-STEP_RULES = ("divergence", "bound")
 
 
 class PO2PE(EpisodicAlgorithm):
@@ -48,10 +53,19 @@ class PO2PE(EpisodicAlgorithm):
     :param step_size: ε0 > 0, length of the normalised gradient step before halving
     :param step_rule: ``"divergence"`` (default, the reference behaviour): halve the step until
         ``log D <= max_log_divergence`` and the bound is finite, then take that single step;
-        ``"bound"``: halve until the bound improves, for up to ``max_offline_iterations`` steps
+        ``"bound"``: halve until the bound improves, for up to ``max_offline_iterations`` steps;
+        ``"trust_region"`` (beyond the thesis): halve until both hold, for up to ``max_offline_iterations`` steps
     :param max_log_divergence: threshold on ``log D`` (the trajectory divergence of the confidence
         term) for ``step_rule="divergence"``; it defaults to log of the float32 maximum (≈ 88.72), the
         overflow that bounded every step of the original implementation: the effective trust region
+    :param max_log_divergence_per_step: beyond the thesis: when set, the threshold is this value times the
+        length of the longest episode in the memory (``log D`` grows with the episode length for the same
+        per-step change), replacing ``max_log_divergence``
+    :param step_search: ``"halving"`` (default, the reference behaviour) or, beyond the thesis, ``"bisection"``:
+        refine the halved step by bisection to (nearly) the largest one within the threshold
+    :param direction: ``"gradient"`` (default, the thesis) or, beyond the thesis, ``"natural"``: precondition the
+        gradient by the policy's Fisher information averaged over the memory's states (needs a policy whose mean is
+        linear in its parameters, e.g. ``LinearPolicy``)
     :param confidence: ``"cantelli"`` (default): constant ``(1 - δ)/δ`` as in the original code (the
         thesis's tables were tuned with it); ``"bernstein"``: ``2 log(1/δ)`` as Theorem 4.4.1 writes it
     :param gamma: discount of the returns (1 in the thesis)
@@ -82,6 +96,9 @@ class PO2PE(EpisodicAlgorithm):
         step_size: float = 1.0,
         step_rule: str = "divergence",
         max_log_divergence: float = LOG_FLOAT32_MAX,
+        max_log_divergence_per_step: float | None = None,
+        step_search: str = "halving",
+        direction: str = "gradient",
         confidence: str = "cantelli",
         gamma: float = 1.0,
         max_halvings: int = 30,
@@ -105,6 +122,9 @@ class PO2PE(EpisodicAlgorithm):
             step_size=step_size,
             step_rule=step_rule,
             max_log_divergence=max_log_divergence,
+            max_log_divergence_per_step=max_log_divergence_per_step,
+            step_search=step_search,
+            direction=direction,
             confidence=confidence,
             gamma=gamma,
             max_halvings=max_halvings,
@@ -133,6 +153,9 @@ class PO2PE(EpisodicAlgorithm):
         self.step_size = float(step_size)
         self.step_rule = step_rule
         self.max_log_divergence = float(max_log_divergence)
+        self.max_log_divergence_per_step = None if max_log_divergence_per_step is None else float(max_log_divergence_per_step)
+        self.step_search = step_search
+        self.direction = direction
         self.confidence = confidence
         self.max_halvings = int(max_halvings)
 
@@ -150,6 +173,11 @@ class PO2PE(EpisodicAlgorithm):
     # -----------------------------------------------------------------------------------------------
     def _setup_model(self) -> None:
         super()._setup_model()
+        if self.direction == "natural" and linear_parameter_layout(self.policy) is None:
+            raise ValueError(
+                "direction: 'natural' needs a policy whose mean is linear in its parameters (e.g. LinearPolicy); "
+                "use direction='gradient'"
+            )
         if self.memory is None or (len(self.memory) == 0 and self.memory.capacity != self.capacity):
             self.memory = BatchMemory(self.capacity)
         if self._target_parameters is None:
@@ -233,14 +261,19 @@ class PO2PE(EpisodicAlgorithm):
             self.logger.record("train/skipped", 1)
             return
         start = th.as_tensor(self._behavioural_parameters(), dtype=th.float64)
+        threshold = self.max_log_divergence
+        if self.max_log_divergence_per_step is not None:
+            threshold = self.max_log_divergence_per_step * max(int(batch.lengths.max()) for batch in self.memory.batches)
         result = optimise_offline(
             objective,
             start,
             step_size=self.step_size,
             step_rule=self.step_rule,
-            max_log_divergence=self.max_log_divergence,
+            max_log_divergence=threshold,
             max_offline_iterations=self.max_offline_iterations,
             max_halvings=self.max_halvings,
+            step_search=self.step_search,
+            direction=self.direction,
         )
         self._set_behavioural_parameters(result.parameters.numpy())
         # report on the float32 parameters that will really act
@@ -252,6 +285,7 @@ class PO2PE(EpisodicAlgorithm):
         self.logger.record("train/moment", float(th.exp(final.log_moment)))
         self.logger.record("train/penalty", float(th.exp(final.log_penalty)))
         self.logger.record("train/log_divergence", float(final.log_divergence))
+        self.logger.record("train/max_log_divergence", threshold)
         self.logger.record("train/ess", float(effective_sample_size(log_w)))
         self.logger.record("train/max_weight", float(th.exp(log_w.max())))
         self.logger.record("train/min_weight", float(th.exp(log_w.min())))
@@ -292,6 +326,13 @@ def check_hyperparameters(**values: Any) -> None:
         raise ValueError(
             f"max_log_divergence must be > 0 (default log of the float32 max), got {values['max_log_divergence']!r}"
         )
+    per_step = values.get("max_log_divergence_per_step")
+    if per_step is not None and not (check_real("max_log_divergence_per_step", per_step) > 0.0 and math.isfinite(per_step)):
+        raise ValueError(f"max_log_divergence_per_step must be None or a finite number > 0, got {per_step!r}")
+    check_choice("step_search", values.get("step_search", "halving"), STEP_SEARCHES)
+    if values.get("step_search") == "bisection" and values["step_rule"] == "bound":
+        raise ValueError("step_search: 'bisection' needs a divergence threshold (step_rule 'divergence' or 'trust_region')")
+    check_choice("direction", values.get("direction", "gradient"), DIRECTIONS)
     check_choice("confidence", values["confidence"], CONFIDENCE_FORMS)
     if not 0.0 < check_real("gamma", values["gamma"]) <= 1.0:
         raise ValueError(f"gamma must lie in (0, 1], got {values['gamma']!r}")

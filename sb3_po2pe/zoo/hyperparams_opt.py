@@ -9,9 +9,13 @@ if TYPE_CHECKING:  # optuna is imported by the zoo itself; keep this module impo
 ONE_MINUS_DELTA_RANGE = (1e-3, 0.6)  # δ in [0.4, 0.999], log-uniform in 1 - δ (thesis tables: 0.4 ... 0.99)
 STEP_SIZE_RANGE = (0.1, 4.0)  # ε0, log-uniform (thesis: 1.0 and 2.0)
 LOG_STD_INIT_RANGE = (-2.0, 0.0)  # fixed log-std of the LinearPolicy (thesis: -1 ... -0.03)
-N_EPISODES_CHOICES = (10, 20, 50, 100)  # n (thesis: 11, 50, 100)
+N_EPISODES_CHOICES = (5, 10, 20, 50, 100)  # n (thesis: 11, 50, 100)
 POWER_CHOICES = (0.1, 0.5, 1.0, 2.0, 4.0)  # β of h = R^β (thesis §5.3, Table B.9)
 CAPACITY_CHOICES = (1, 2, 3, 5)  # C, batches in the memory (thesis: 1)
+# beyond the thesis (docs/beyond-the-thesis.md)
+MAX_LOG_DIVERGENCE_RANGE = (10.0, 400.0)  # the trust region on log D, log-uniform (reference: 88.72)
+STEP_SEARCH_CHOICES = ("halving", "bisection")
+DIRECTION_CHOICES = ("gradient", "natural")
 
 
 def convert_po2pe_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
@@ -36,7 +40,9 @@ def convert_po2pe_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
 def sample_po2pe_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
     """
     Sample PO²PE hyper-parameters: δ (through ``1 - δ``, log-uniform), the step size ε0, the number of
-    episodes per batch n, the log-std of the (fixed-std) policy, the power β and the capacity C.
+    episodes per batch n, the log-std of the (fixed-std) policy, the power β and the capacity C; and, beyond the
+    thesis, the threshold ``max_log_divergence`` (log-uniform), the step search (halving or bisection) and the
+    direction (gradient or natural gradient: the search assumes a linear policy).
 
     The sampled ``policy_kwargs`` (``dict(log_std_init=…)``) *replace* the ones of the yml file during
     the search: the ``LinearPolicy`` defaults (linear, no bias, zero init, fixed std) hold for every
@@ -54,6 +60,9 @@ def sample_po2pe_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addi
     log_std_init = trial.suggest_float("log_std_init", *LOG_STD_INIT_RANGE)
     power = trial.suggest_categorical("power", list(POWER_CHOICES))
     capacity = trial.suggest_categorical("capacity", list(CAPACITY_CHOICES))
+    max_log_divergence = trial.suggest_float("max_log_divergence", *MAX_LOG_DIVERGENCE_RANGE, log=True)
+    step_search = trial.suggest_categorical("step_search", list(STEP_SEARCH_CHOICES))
+    direction = trial.suggest_categorical("direction", list(DIRECTION_CHOICES))
     # display the true value of δ in the study
     trial.set_user_attr("delta", 1.0 - one_minus_delta)
     return convert_po2pe_params(
@@ -64,5 +73,8 @@ def sample_po2pe_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addi
             "log_std_init": log_std_init,
             "power": power,
             "capacity": capacity,
+            "max_log_divergence": max_log_divergence,
+            "step_search": step_search,
+            "direction": direction,
         }
     )

@@ -1,0 +1,201 @@
+"""
+PO²PE beyond the thesis (docs/beyond-the-thesis.md): named variants of the thesis's settings, several seeds, at an
+equal environment-step budget, with percentile-bootstrap intervals across seeds (``scipy.stats.bootstrap``).
+
+A variant is the task's entry of ``zoo_hyperparams/po2pe.yml`` (the thesis's Appendix B) with some keyword arguments
+changed (:data:`VARIANTS`), or the task's entry of another zoo file (``fast``: ``zoo_hyperparams/po2pe_fast.yml``).
+A run trains ``PO2PE`` on ``Monitor(gym.make(task))`` with one torch thread and keeps every training episode
+(return, length) in ``<out>/<task>/<variant>/<seed>.npz``; a run with a file is never redone.
+
+Metrics of a variant (one value per seed, then mean and 95 % interval across seeds):
+
+- steps to a rolling mean of the last 100 training episodes of at least each threshold (``--thresholds``; a seed
+  that does not reach it counts as not reached and the mean is not given);
+- the rolling mean of the last 100 training episodes at the budget, and the width of its interval (stability);
+- wall-clock seconds per million environment steps.
+
+Usage::
+
+    python -m benchmarks.beyond_the_thesis run --task RllabCartPole-v0 --variants reference n10 n5_C3 --seeds 0 1 2
+    python -m benchmarks.beyond_the_thesis report --task RllabCartPole-v0 --variants reference n10 n5_C3
+    python -m benchmarks.beyond_the_thesis list
+"""
+
+import argparse
+import multiprocessing
+import os
+import time
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ZOO_DIR = os.path.join(ROOT, "zoo_hyperparams")
+WINDOW = 100
+
+#: name -> (what it changes, keyword arguments over the task's po2pe.yml entry, or a zoo file name)
+VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
+    "reference": ("the thesis's settings (po2pe.yml)", {}),
+    "n20": ("n = 20 episodes a batch", dict(n_episodes=20)),
+    "n10": ("n = 10", dict(n_episodes=10)),
+    "n5": ("n = 5", dict(n_episodes=5)),
+    "n10_bisection": ("n = 10, step to the threshold by bisection", dict(n_episodes=10, step_search="bisection")),
+    "n10_natural": ("n = 10, natural gradient", dict(n_episodes=10, direction="natural")),
+    "n10_trust_region": ("n = 10, several steps within the threshold", dict(n_episodes=10, step_rule="trust_region")),
+    "n10_per_step": (
+        "n = 10, threshold 0.18 per step of the longest episode",
+        dict(n_episodes=10, max_log_divergence_per_step=0.18),
+    ),
+    "n10_shift": ("n = 10, h = R - min R", dict(n_episodes=10, shift_return=True)),
+    "n10_delta0.99": ("n = 10, δ = 0.99", dict(n_episodes=10, delta=0.99)),
+    "n10_C2": ("n = 10, C = 2 batches in the memory", dict(n_episodes=10, capacity=2)),
+    "n10_C3": ("n = 10, C = 3", dict(n_episodes=10, capacity=3)),
+    "n5_C2": ("n = 5, C = 2", dict(n_episodes=5, capacity=2)),
+    "n5_C3": ("n = 5, C = 3", dict(n_episodes=5, capacity=3)),
+    "n5_C5": ("n = 5, C = 5", dict(n_episodes=5, capacity=5)),
+    "n5_C3_bisection": ("n = 5, C = 3, bisection", dict(n_episodes=5, capacity=3, step_search="bisection")),
+    "n5_C3_per_step": (
+        "n = 5, C = 3, threshold 0.18 per step",
+        dict(n_episodes=5, capacity=3, max_log_divergence_per_step=0.18),
+    ),
+    "n5_C3_step0.3": ("n = 5, C = 3, ε0 = 0.3", dict(n_episodes=5, capacity=3, step_size=0.3)),
+    "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
+}
+
+
+def settings(task: str, variant: str) -> dict[str, Any]:
+    """PO2PE keyword arguments of ``variant`` on ``task``."""
+    from benchmarks.thesis_curves import thesis_settings
+
+    if variant not in VARIANTS:
+        raise ValueError(f"variant: {variant!r} is not one of {sorted(VARIANTS)}")
+    _, change = VARIANTS[variant]
+    conf_file = os.path.join(ZOO_DIR, change if isinstance(change, str) else "po2pe.yml")
+    policy, kwargs, env_kwargs = thesis_settings(task, conf_file)
+    if policy != "LinearPolicy" or env_kwargs:
+        raise ValueError(f"task: {task!r} needs a LinearPolicy entry without env_kwargs in {conf_file}")
+    return {**kwargs, **(change if isinstance(change, dict) else {})}
+
+
+def run_one(job: tuple[str, str, int, int, str]) -> str:
+    """Train one variant on one task with one seed; save its episodes. Returns the file."""
+    task, variant, seed, steps, out = job
+    path = os.path.join(out, task, variant, f"{seed}.npz")
+    if os.path.exists(path):
+        return path
+    import gymnasium as gym
+    import torch as th
+    from stable_baselines3.common.monitor import Monitor
+
+    import sb3_po2pe  # noqa: F401  (registers the tasks)
+    from sb3_po2pe import PO2PE
+
+    th.set_num_threads(1)
+    env = Monitor(gym.make(task))
+    model = PO2PE("LinearPolicy", env, seed=seed, **settings(task, variant))
+    start = time.perf_counter()
+    model.learn(steps)
+    wall = time.perf_counter() - start
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    np.savez(
+        path + ".tmp.npz",
+        returns=np.array(env.get_episode_rewards()),
+        lengths=np.array(env.get_episode_lengths()),
+        wall=wall,
+        steps=model.num_timesteps,
+    )
+    os.replace(path + ".tmp.npz", path)
+    return path
+
+
+def rolling_mean(returns: np.ndarray, window: int = WINDOW) -> np.ndarray:
+    """Mean of the last ``window`` episodes at every episode (NaN before the window is full)."""
+    out = np.full(len(returns), np.nan)
+    if len(returns) >= window:
+        cumulative = np.concatenate([[0.0], np.cumsum(returns)])
+        out[window - 1 :] = (cumulative[window:] - cumulative[:-window]) / window
+    return out
+
+
+def interval(values: np.ndarray) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the mean across seeds (a point for fewer than two distinct values)."""
+    if len(values) < 2 or np.ptp(values) == 0:
+        return float(np.mean(values)), float(np.mean(values))
+    result = stats.bootstrap(
+        (values,), np.mean, confidence_level=0.95, n_resamples=10_000, method="percentile", rng=np.random.default_rng(0)
+    )
+    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def seed_metrics(path: str, budget: int, thresholds: list[float]) -> dict[str, Any]:
+    """The metrics of one run, cut at ``budget`` environment steps."""
+    data = np.load(path)
+    timesteps = np.cumsum(data["lengths"])
+    keep = timesteps <= budget
+    returns, timesteps = data["returns"][keep], timesteps[keep]
+    rolling = rolling_mean(returns)
+    reached = [np.flatnonzero(rolling >= threshold) for threshold in thresholds]
+    return dict(
+        steps_to=[float(timesteps[r[0]]) if len(r) else np.nan for r in reached],
+        final=float(rolling[-1]),
+        seconds_per_million=float(data["wall"]) / float(data["steps"]) * 1e6,
+    )
+
+
+def report(task: str, variants: list[str], out: str, budget: int, thresholds: list[float]) -> str:
+    """A markdown table: one row per variant (mean [95 % interval] across its seeds)."""
+    header = ["variant", "seeds"] + [f"steps to {t:g}" for t in thresholds]
+    header += [f"return at {budget / 1e3:.0f}k [95 % CI]", "CI width", "s per 1M steps"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for variant in variants:
+        folder = os.path.join(out, task, variant)
+        files = sorted(f for f in os.listdir(folder) if f.endswith(".npz")) if os.path.isdir(folder) else []
+        if not files:
+            continue
+        metrics = [seed_metrics(os.path.join(folder, f), budget, thresholds) for f in files]
+        cells = [variant, str(len(metrics))]
+        for i in range(len(thresholds)):
+            steps = np.array([m["steps_to"][i] for m in metrics])
+            if np.isfinite(steps).all():
+                low, high = interval(steps)
+                cells.append(f"{steps.mean() / 1e3:.0f}k [{low / 1e3:.0f}, {high / 1e3:.0f}]")
+            else:
+                each = ", ".join(f"{s / 1e3:.0f}k" if np.isfinite(s) else "–" for s in steps)
+                cells.append(f"{np.isfinite(steps).sum()}/{len(steps)} seeds ({each})")
+        finals = np.array([m["final"] for m in metrics])
+        low, high = interval(finals)
+        cells += [f"{finals.mean():.0f} [{low:.0f}, {high:.0f}]", f"{high - low:.0f}"]
+        cells.append(f"{np.median([m['seconds_per_million'] for m in metrics]):.0f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("command", choices=["run", "report", "list"])
+    parser.add_argument("--task", default="RllabCartPole-v0")
+    parser.add_argument("--variants", nargs="+", default=["reference"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--steps", type=int, default=500_000, help="environment steps a run (and the report's budget)")
+    parser.add_argument("--thresholds", type=float, nargs="*", default=None, help="default: 2500 4500 on the Cartpole")
+    parser.add_argument("--procs", type=int, default=1, help="runs in parallel")
+    parser.add_argument("--out", default=os.path.join("runs", "beyond_the_thesis"))
+    args = parser.parse_args()
+    if args.command == "list":
+        for name, (what, _) in VARIANTS.items():
+            print(f"{name:18s} {what}")
+        return
+    for variant in args.variants:
+        settings(args.task, variant)  # bad names fail before any run
+    if args.command == "run":
+        jobs = [(args.task, v, s, args.steps, args.out) for v in args.variants for s in args.seeds]
+        with multiprocessing.get_context("spawn").Pool(args.procs, maxtasksperchild=1) as pool:
+            for path in pool.imap_unordered(run_one, jobs):
+                print(path, flush=True)
+    thresholds = args.thresholds if args.thresholds is not None else ([2500, 4500] if "CartPole" in args.task else [])
+    print(report(args.task, args.variants, args.out, args.steps, thresholds))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,208 @@
+"""The step rules beyond the thesis: bisection to the threshold, the trust-region rule, the natural gradient (against
+the Hessian of the KL divergence, computed by autograd), the per-step threshold; and their checks."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from sb3_po2pe import PO2PE
+from sb3_po2pe.common.memory import Batch, BatchMemory
+from sb3_po2pe.common.policies import GaussianPolicy
+from sb3_po2pe.po2pe import po2pe as po2pe_module
+from sb3_po2pe.po2pe.offline_optimisation import (
+    BISECTION_STEPS,
+    LinearRenyiBoundObjective,
+    RenyiBoundObjective,
+    optimise_offline,
+)
+
+OBS_DIM, ACT_DIM = 3, 2
+
+
+def make_policy(learn_std: bool = False, bias: bool = False) -> GaussianPolicy:
+    obs_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+    act_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
+    return GaussianPolicy(obs_space, act_space, net_arch=[], with_bias=bias, learn_std=learn_std, log_std_init=-0.5)
+
+
+def make_objective(seed=0, learn_std=False, bias=False, n_batches=1, objective_class=LinearRenyiBoundObjective):
+    """A memory from policies near the target, observations of unequal scales (where the metric matters)."""
+    rng = np.random.default_rng(seed)
+    n_weights = ACT_DIM * OBS_DIM + (ACT_DIM if bias else 0)
+    target = rng.normal(scale=0.3, size=n_weights)
+    memory = BatchMemory(n_batches)
+    scales = np.array([0.1, 1.0, 5.0])
+    for k in range(n_batches):
+        weights = target + (rng.normal(scale=0.03, size=n_weights) if k < n_batches - 1 else 0.0)
+        log_std = np.full(ACT_DIM, -0.5)
+        lengths = rng.integers(5, 40, size=8)
+        obs = (rng.normal(size=(int(lengths.sum()), OBS_DIM)) * scales).astype(np.float32)
+        mean = obs.astype(np.float64) @ weights[: ACT_DIM * OBS_DIM].reshape(ACT_DIM, OBS_DIM).T
+        if bias:
+            mean = mean + weights[ACT_DIM * OBS_DIM :]
+        memory.add(
+            Batch(
+                observations=obs,
+                actions=mean + np.exp(log_std) * rng.normal(size=mean.shape),
+                episode_index=np.repeat(np.arange(len(lengths)), lengths),
+                returns=rng.uniform(1.0, 5.0, size=len(lengths)),
+                episode_rewards=np.zeros(len(lengths)),
+                lengths=lengths,
+                parameters=np.concatenate([weights, log_std]) if learn_std else weights,
+                log_std=log_std,
+            )
+        )
+    start = memory.batches[-1].parameters.copy()
+    objective = objective_class(make_policy(learn_std, bias), memory, start, np.full(ACT_DIM, -0.5), alpha=2.0, delta=0.9)
+    return objective, th.as_tensor(start)
+
+
+@pytest.mark.parametrize("threshold", [0.5, 3.0, 20.0])
+def test_bisection_steps_to_the_threshold(threshold):
+    objective, start = make_objective()
+    halving = optimise_offline(objective, start, step_size=8.0, max_log_divergence=threshold)
+    bisection = optimise_offline(objective, start, step_size=8.0, max_log_divergence=threshold, step_search="bisection")
+    assert halving.n_steps == bisection.n_steps == 1 and halving.n_halvings == bisection.n_halvings >= 1
+    step = bisection.parameters - start
+    log_d = float(objective.evaluate(bisection.parameters)[0].log_divergence)
+    assert log_d <= threshold
+    # at most 2^-BISECTION_STEPS of the bracket [ε, 2ε] short of the threshold: a slightly longer step crosses it
+    longer = start + step * (1.0 + 2.0 ** -(BISECTION_STEPS - 1))
+    assert float(objective.evaluate(longer)[0].log_divergence) > threshold
+    assert halving.last_fraction <= bisection.last_fraction < 2.0 * halving.last_fraction
+    # the halving stopped short: log D of its step is clearly below the threshold, the bisection's is at it
+    assert float(objective.evaluate(halving.parameters)[0].log_divergence) < log_d
+    assert log_d == pytest.approx(threshold, rel=1e-2)
+
+
+def test_trust_region_rule_takes_several_steps_within_the_threshold():
+    objective, start = make_objective(n_batches=2)
+    threshold = 2.0
+    single = optimise_offline(objective, start, step_size=8.0, max_log_divergence=threshold)
+    several = optimise_offline(
+        objective, start, step_size=8.0, step_rule="trust_region", max_log_divergence=threshold, max_offline_iterations=8
+    )
+    assert several.n_steps >= 2
+    final = objective.evaluate(several.parameters)[0]
+    assert float(final.log_divergence) <= threshold
+    assert float(final.log_bound) < float(several.initial.log_bound)
+    # more steps inside the same trust region reach a lower bound than the reference's single step
+    assert float(final.log_bound) < float(objective.evaluate(single.parameters)[0].log_bound)
+    with pytest.raises(ValueError, match="step_search"):
+        optimise_offline(objective, start, 1.0, step_rule="bound", step_search="bisection")
+    with pytest.raises(ValueError, match="step_rule"):
+        optimise_offline(objective, start, 1.0, step_rule="largest")
+
+
+def fisher_by_autograd(objective: LinearRenyiBoundObjective, vector: th.Tensor) -> th.Tensor:
+    """The Fisher information averaged over the stored states, as the Hessian of the mean KL(π_vector || π_θ) at θ."""
+    policy = make_policy(objective.policy.learn_std, objective._bias is not None).double()
+    observations = th.as_tensor(np.concatenate(objective.observation_batches), dtype=th.float64)
+    n_weights = objective._weight.stop
+    fixed_log_std = policy.log_std.detach().clone()
+
+    def mean_and_log_std(theta):
+        weight = theta[:n_weights].reshape(ACT_DIM, OBS_DIM)
+        mean = observations @ weight.T
+        if objective._bias is not None:
+            mean = mean + theta[objective._bias]
+        return mean, theta[objective._log_std] if objective._log_std is not None else fixed_log_std
+
+    mean_0, log_std_0 = (x.detach() for x in mean_and_log_std(vector))
+
+    def mean_kl(theta):
+        mean, log_std = mean_and_log_std(theta)
+        var_0, var = th.exp(2 * log_std_0), th.exp(2 * log_std)
+        return (log_std - log_std_0 + (var_0 + (mean_0 - mean) ** 2) / (2 * var) - 0.5).sum(dim=-1).mean()
+
+    return th.autograd.functional.hessian(mean_kl, vector.clone())
+
+
+@pytest.mark.parametrize("learn_std,bias", [(False, False), (True, True)])
+def test_natural_gradient_solves_the_fisher_system(learn_std, bias):
+    objective, start = make_objective(learn_std=learn_std, bias=bias)
+    _, grad = objective.evaluate(start, with_grad=True)
+    assert grad is not None
+    natural = objective.natural_gradient(start, grad)
+    fisher = fisher_by_autograd(objective, start)
+    assert th.allclose(fisher @ natural, grad, rtol=1e-4, atol=1e-5 * float(grad.abs().max()))
+    assert not th.allclose(natural / natural.norm(), grad / grad.norm(), atol=1e-2)  # a different direction
+    # a natural step within the same threshold lowers the bound more than the gradient step (unequal scales)
+    plain = optimise_offline(objective, start, 8.0, max_log_divergence=2.0, step_search="bisection")
+    nat = optimise_offline(objective, start, 8.0, max_log_divergence=2.0, step_search="bisection", direction="natural")
+    assert float(objective.evaluate(nat.parameters)[0].log_bound) < float(objective.evaluate(plain.parameters)[0].log_bound)
+    generic, _ = make_objective(learn_std=learn_std, bias=bias, objective_class=RenyiBoundObjective)
+    with pytest.raises(ValueError, match="direction"):
+        optimise_offline(generic, start, 1.0, direction="natural")
+
+
+def test_per_step_threshold_scales_with_the_longest_episode(monkeypatch):
+    thresholds, longest = [], []
+    original = po2pe_module.optimise_offline
+
+    def recording(objective, start, **kwargs):
+        thresholds.append(kwargs["max_log_divergence"])
+        return original(objective, start, **kwargs)
+
+    monkeypatch.setattr(po2pe_module, "optimise_offline", recording)
+    model = PO2PE("LinearPolicy", gym.make("RllabCartPole-v0"), n_episodes=3, max_log_divergence_per_step=0.25, seed=0)
+    model._on_batch = lambda batch: (model.memory.add(batch), longest.append(int(batch.lengths.max())))  # type: ignore
+    model.learn(total_timesteps=300)
+    assert len(thresholds) >= 2 and thresholds == [0.25 * n for n in longest]
+
+
+def test_variants_learn_cartpole_and_default_is_unchanged():
+    """Bisection with the natural gradient learns (and would not with the step reversed); the default is untouched."""
+    settings = dict(n_episodes=10, delta=0.75, policy_kwargs=dict(log_std_init=-1.0), seed=0)
+    returns = {}
+    for name, extra in (("variant", dict(step_search="bisection", direction="natural")), ("reference", {})):
+        model = PO2PE("LinearPolicy", gym.make("RllabCartPole-v0"), **settings, **extra)
+        model.learn(total_timesteps=30_000)
+        returns[name] = [info["r"] for info in model.ep_info_buffer]
+    assert np.mean(returns["variant"]) > 1000.0  # the zero policy gets ≈ 80
+    assert np.mean(returns["variant"]) > np.mean(returns["reference"])
+
+
+@pytest.mark.parametrize(
+    "kwargs,name",
+    [
+        (dict(step_search="exact"), "step_search"),
+        (dict(direction="newton"), "direction"),
+        (dict(max_log_divergence_per_step=0.0), "max_log_divergence_per_step"),
+        (dict(max_log_divergence_per_step=float("inf")), "max_log_divergence_per_step"),
+        (dict(step_rule="bound", step_search="bisection"), "step_search"),
+        (dict(step_rule="steepest"), "step_rule"),
+    ],
+)
+def test_bad_variant_settings_fail_at_construction(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        PO2PE("LinearPolicy", "RllabCartPole-v0", **kwargs)
+
+
+def test_natural_direction_needs_a_linear_mean():
+    with pytest.raises(ValueError, match="direction"):
+        PO2PE("MlpPolicy", gym.make("RllabCartPole-v0"), direction="natural")
+
+
+def test_reference_step_ignores_delta_when_the_behavioural_policy_is_the_target():
+    """
+    With C = 1 and ν = p at the start (J = 1), the penalty's gradient vanishes (log D is smallest at ν = p) and the
+    divergence rule never looks at the bound's value: the step is the same for every δ, with or without penalty.
+    """
+    rng = np.random.default_rng(5)
+    results = []
+    for delta, penalization in ((0.5, True), (0.99, True), (0.9, False)):
+        objective, start = make_objective(seed=3)
+        objective.delta, objective.penalization = delta, penalization
+        results.append(optimise_offline(objective, start, step_size=4.0, max_log_divergence=2.0).parameters)
+    assert all(th.allclose(results[0], other, rtol=1e-12, atol=0.0) for other in results[1:])
+    # away from the target (a memory of two batches) the penalty matters
+    objective, start = make_objective(seed=3, n_batches=2)
+    start = start + th.as_tensor(rng.normal(scale=0.05, size=start.shape))
+    steps = []
+    for delta in (0.5, 0.99):
+        objective.delta = delta
+        steps.append(optimise_offline(objective, start, step_size=4.0, max_log_divergence=2.0).parameters)
+    assert not th.allclose(steps[0], steps[1], rtol=1e-6)
