@@ -1,7 +1,7 @@
 """PO²PE's offline optimisation: the bound L_i on the memory as a function of ν, and the step rules."""
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
@@ -51,11 +51,18 @@ def objective_log_h(returns: np.ndarray, power: float, shift_return: bool) -> np
         return power * np.log(shifted)
 
 
-class OfflineObjective(Protocol):
+def flat_gradient(output: th.Tensor, params: Sequence[th.Tensor]) -> th.Tensor:
+    """The gradient of the scalar ``output`` with respect to ``params`` as one flat vector (zeros where unused)."""
+    grads = th.autograd.grad(output, params, allow_unused=True)
+    return th.cat([(g if g is not None else th.zeros_like(p)).reshape(-1) for g, p in zip(grads, params, strict=True)])
+
+
+class BoundObjective(Protocol):
     """
-    What :func:`optimise_offline` needs of an objective (the bound of this module, the per-decision one, ...).
-    An objective may also offer ``line(start, direction)``, returning ``step -> BoundTerms`` at
-    ``start - step · direction`` (:func:`bound_along` falls back to :meth:`evaluate` without it).
+    What :func:`optimise_offline` needs of an objective on the memory (:class:`RenyiBoundObjective`, the
+    per-decision :class:`~sb3_po2pe.po2pe.per_decision_objective.PerDecisionBoundObjective`, ...). An objective
+    may also offer ``line(start, direction)``, returning ``step -> BoundTerms`` at ``start - step · direction``
+    (:func:`bound_along` falls back to :meth:`evaluate` without it).
     """
 
     @property
@@ -227,12 +234,7 @@ class RenyiBoundObjective:
         with th.set_grad_enabled(with_grad):
             mean_nu = self.mean_actions(vector)
             terms = self.terms(self.squared_differences(mean_nu), self.policy.log_std)
-        grad = None
-        if with_grad:
-            grads = th.autograd.grad(terms.log_bound, self.params, allow_unused=True)
-            grad = th.cat(
-                [(g if g is not None else th.zeros_like(p)).reshape(-1) for g, p in zip(grads, self.params, strict=True)]
-            )
+        grad = flat_gradient(terms.log_bound, self.params) if with_grad else None
         return BoundTerms(*(t.detach() for t in terms)), grad
 
 
@@ -448,10 +450,10 @@ def bound_objective(
     return objective_class(policy, memory, target_parameters, target_log_std, **options)
 
 
-def bound_along(objective: OfflineObjective, start: th.Tensor, direction: th.Tensor) -> Callable[[float], BoundTerms]:
+def bound_along(objective: BoundObjective, start: th.Tensor, direction: th.Tensor) -> Callable[[float], BoundTerms]:
     """
     The bound at ``start - step · direction`` as a function of ``step``: the objective's own ``line`` when it has
-    one (:meth:`LinearRenyiBoundObjective.line`), else one :meth:`~OfflineObjective.evaluate` per step.
+    one (:meth:`LinearRenyiBoundObjective.line`), else one :meth:`~BoundObjective.evaluate` per step.
     """
     line = getattr(objective, "line", None)
     if callable(line):
@@ -471,7 +473,7 @@ class OfflineResult:
 
 
 def _acceptance(
-    objective: OfflineObjective,
+    objective: BoundObjective,
     current: th.Tensor,
     search: th.Tensor,
     step_size: float,
@@ -494,7 +496,7 @@ def _acceptance(
 
 
 def optimise_offline(
-    objective: OfflineObjective,
+    objective: BoundObjective,
     start: th.Tensor,
     step_size: float,
     step_rule: str = "divergence",
@@ -511,7 +513,7 @@ def optimise_offline(
     - ``"divergence"`` (the reference behaviour): a step is acceptable when the bound is finite and
       ``log D <= max_log_divergence``; exactly one such step is taken.
     - with a learnable std, a step must also keep the next inner iteration's bound finite
-      (:meth:`RenyiBoundObjective.admissible`).
+      (the objective's ``admissible``).
     - ``"bound"``: a step is acceptable when it lowers the bound; up to ``max_offline_iterations`` steps,
       stopping at the first gradient for which no halving (up to ``max_halvings``) helps.
     - ``"trust_region"`` (beyond the thesis): both, a step must lower the bound and keep

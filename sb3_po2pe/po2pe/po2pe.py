@@ -16,12 +16,20 @@ from sb3_po2pe.po2pe.offline_optimisation import (
     DIRECTIONS,
     STEP_RULES,
     STEP_SEARCHES,
+    BoundObjective,
+    OfflineResult,
     bound_objective,
     linear_parameter_layout,
+    objective_log_h,
     optimise_offline,
 )
+from sb3_po2pe.po2pe.per_decision_objective import PerDecisionBoundObjective, check_per_decision_settings
 
 SelfPO2PE = TypeVar("SelfPO2PE", bound="PO2PE")
+
+#: ``"is"``: one importance weight per trajectory (eq. 4.5, bound "max-d2"); ``"pdis"``: per-decision weights
+#: (thesis §5.4, bound "pdis-max", docs/pdis.md)
+ESTIMATORS = ("is", "pdis")
 
 
 class PO2PE(EpisodicAlgorithm):
@@ -68,8 +76,14 @@ class PO2PE(EpisodicAlgorithm):
         linear in its parameters, e.g. ``LinearPolicy``)
     :param confidence: ``"cantelli"`` (default): constant ``(1 - δ)/δ`` as in the original code (the
         thesis's tables were tuned with it); ``"bernstein"``: ``2 log(1/δ)`` as Theorem 4.4.1 writes it
+    :param estimator: ``"is"`` (default): the objective is the α-moment of the trajectory-wise importance-weighted
+        ``h(R)`` (eq. 4.5, bound "max-d2"); ``"pdis"``: the second moment of the per-decision importance-sampling
+        estimate of the target's return (thesis §5.4, bound "pdis-max"; needs ``alpha=2``, ``power=1`` and
+        per-step rewards ``r_t >= 0``, or ``shift_return`` to translate them; derivation in ``docs/pdis.md``)
     :param gamma: discount of the returns (1 in the thesis)
     :param max_halvings: how many times a step may be halved before the inner iteration gives up
+    :param max_episode_length: an episode that has not ended after this many steps stops ``learn()`` with an
+        error (PO²PE never cuts an episode short); None: 10 000, or the environments' time limit if longer
     :param stats_window_size: window of the ``rollout/ep_*_mean`` statistics
     :param tensorboard_log: tensorboard log folder (None: no tensorboard)
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``log_std_init``,
@@ -100,8 +114,10 @@ class PO2PE(EpisodicAlgorithm):
         step_search: str = "halving",
         direction: str = "gradient",
         confidence: str = "cantelli",
+        estimator: str = "is",
         gamma: float = 1.0,
         max_halvings: int = 30,
+        max_episode_length: int | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -126,6 +142,7 @@ class PO2PE(EpisodicAlgorithm):
             step_search=step_search,
             direction=direction,
             confidence=confidence,
+            estimator=estimator,
             gamma=gamma,
             max_halvings=max_halvings,
         )
@@ -134,6 +151,7 @@ class PO2PE(EpisodicAlgorithm):
             env,
             n_episodes=n_episodes,
             gamma=gamma,
+            max_episode_length=max_episode_length,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -157,6 +175,7 @@ class PO2PE(EpisodicAlgorithm):
         self.step_search = step_search
         self.direction = direction
         self.confidence = confidence
+        self.estimator = estimator
         self.max_halvings = int(max_halvings)
 
         self.memory = BatchMemory(self.capacity)
@@ -184,6 +203,10 @@ class PO2PE(EpisodicAlgorithm):
             self._target_parameters = self._behavioural_parameters()
             self._target_log_std = self._behavioural_log_std()
 
+    def _check_hyperparameters(self) -> None:
+        super()._check_hyperparameters()
+        check_hyperparameters(**self._hyperparameters())
+
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "memory"]
 
@@ -200,7 +223,9 @@ class PO2PE(EpisodicAlgorithm):
 
     def load_memory(self, path: str) -> None:
         """
-        Load a memory saved by :meth:`save_memory`.
+        Load a memory saved by :meth:`save_memory`. It must belong to this model: every stored field of every
+        batch is compared with the model (observation shape and dtype, action size, parameter-vector length,
+        log-std size, batch size) and a memory that differs is refused, naming what differs.
 
         :param path: file path
         """
@@ -211,9 +236,11 @@ class PO2PE(EpisodicAlgorithm):
             raise ValueError(f"path: {path!r} does not hold a PO2PE memory (got {type(memory)})")
         if memory.capacity != self.capacity:
             raise ValueError(f"path: the memory has capacity {memory.capacity}, the model capacity {self.capacity}")
+        self._check_memory(memory)
         self.memory = memory
 
     def _on_batch(self, batch: Batch) -> None:
+        objective_log_h(batch.returns, self.power, self.shift_return)  # negative returns need shift_return: say so now
         self.memory.add(batch)
 
     # -----------------------------------------------------------------------------------------------
@@ -245,17 +272,24 @@ class PO2PE(EpisodicAlgorithm):
     def _optimise(self) -> None:
         """Move the behavioural policy ν down the bound L_i (Theorem 4.4.1) and log what happened."""
         assert self._target_parameters is not None and self._target_log_std is not None
-        objective = bound_objective(
+        policy, memory, target, target_log_std = (
             self._float64_policy(),
             self.memory,
             self._target_parameters,
             self._target_log_std,
+        )
+        options: dict[str, Any] = dict(
             alpha=self.alpha,
             delta=self.delta,
             penalization=self.penalization,
             confidence=self.confidence,
             power=self.power,
             shift_return=self.shift_return,
+        )
+        objective: BoundObjective = (
+            PerDecisionBoundObjective(policy, memory, target, target_log_std, gamma=self.gamma, **options)
+            if self.estimator == "pdis"
+            else bound_objective(policy, memory, target, target_log_std, **options)
         )
         if not objective.informative:
             self.logger.record("train/skipped", 1)
@@ -276,6 +310,7 @@ class PO2PE(EpisodicAlgorithm):
             direction=self.direction,
         )
         self._set_behavioural_parameters(result.parameters.numpy())
+        self._record_optimisation_outcome(result.n_steps > 0, self._no_step_cause(result, threshold))
         # report on the float32 parameters that will really act
         final_vector = th.as_tensor(self._behavioural_parameters(), dtype=th.float64)
         final, _ = objective.evaluate(final_vector)
@@ -294,6 +329,35 @@ class PO2PE(EpisodicAlgorithm):
         self.logger.record("train/n_halvings", result.n_halvings)
         self.logger.record("train/n_offline_steps", result.n_steps)
 
+    def _no_step_cause(self, result: OfflineResult, threshold: float | None = None) -> str | None:
+        """
+        The likely reason why an offline optimisation took no step; None when it took one, or when the gradient of
+        the bound vanished (nothing to follow: no warning). ``threshold``: the one used (default
+        ``max_log_divergence``).
+        """
+        threshold = self.max_log_divergence if threshold is None else threshold
+        if result.n_steps > 0 or result.n_halvings == 0:
+            return None
+        start_log_divergence = float(result.initial.log_divergence)
+        if self.step_rule != "bound" and not start_log_divergence <= threshold:
+            return (
+                f"Already the current policy has log D = {start_log_divergence:.4g} > max_log_divergence="
+                f"{threshold:.4g}, so no step can satisfy the divergence rule: the policies in the memory "
+                "are too far apart (lower capacity) or max_log_divergence is too strict."
+            )
+        assert self._last_batch is not None
+        scale = float(np.abs(self._last_batch.observations).max(initial=0.0))
+        advice = (
+            f"Every candidate step was rejected after {self.max_halvings} halvings (max_halvings): step_size="
+            f"{self.step_size:g} is too long for this problem"
+        )
+        if scale > 1e3:
+            return (
+                f"{advice}, most likely because the observations are large (up to {scale:.3g}): normalise them, "
+                "e.g. with VecNormalize(norm_obs=True, norm_reward=False)."
+            )
+        return f"{advice}: lower step_size or raise max_halvings."
+
     def learn(  # type: ignore[override]
         self: SelfPO2PE,
         total_timesteps: int,
@@ -307,18 +371,21 @@ class PO2PE(EpisodicAlgorithm):
 
 
 def check_hyperparameters(**values: Any) -> None:
-    """Raise a ``ValueError`` naming the first bad PO²PE hyper-parameter and what it accepts."""
-    check_integer("n_episodes", values["n_episodes"], 1)
+    """
+    Raise a ``ValueError`` naming the first bad PO²PE hyper-parameter and what it accepts (those of the base class,
+    ``n_episodes``, ``gamma``, ``max_episode_length``, ``policy_kwargs``, are checked by
+    :func:`~sb3_po2pe.common.episodic_algorithm.check_episodic_hyperparameters`).
+    """
     check_integer("capacity", values["capacity"], 1)
     check_integer("inner_iterations", values["inner_iterations"], 1)
     check_integer("max_offline_iterations", values["max_offline_iterations"], 1)
     check_integer("max_halvings", values["max_halvings"], 0)
     if not 0.0 < check_real("delta", values["delta"]) < 1.0:
         raise ValueError(f"delta must lie in the open interval (0, 1), got {values['delta']!r}")
-    if not check_real("alpha", values["alpha"]) > 1.0:
-        raise ValueError(f"alpha must be > 1 (the moment order; 2 in the thesis), got {values['alpha']!r}")
-    if not check_real("power", values["power"]) > 0.0:
-        raise ValueError(f"power must be > 0 (h = R^power), got {values['power']!r}")
+    if not (check_real("alpha", values["alpha"]) > 1.0 and math.isfinite(values["alpha"])):
+        raise ValueError(f"alpha must be a finite number > 1 (the moment order; 2 in the thesis), got {values['alpha']!r}")
+    if not (check_real("power", values["power"]) > 0.0 and math.isfinite(values["power"])):
+        raise ValueError(f"power must be a finite number > 0 (h = R^power), got {values['power']!r}")
     if not (check_real("step_size", values["step_size"]) > 0.0 and math.isfinite(values["step_size"])):
         raise ValueError(f"step_size must be a finite number > 0, got {values['step_size']!r}")
     check_choice("step_rule", values["step_rule"], STEP_RULES)
@@ -334,8 +401,9 @@ def check_hyperparameters(**values: Any) -> None:
         raise ValueError("step_search: 'bisection' needs a divergence threshold (step_rule 'divergence' or 'trust_region')")
     check_choice("direction", values.get("direction", "gradient"), DIRECTIONS)
     check_choice("confidence", values["confidence"], CONFIDENCE_FORMS)
-    if not 0.0 < check_real("gamma", values["gamma"]) <= 1.0:
-        raise ValueError(f"gamma must lie in (0, 1], got {values['gamma']!r}")
+    check_choice("estimator", values.get("estimator", "is"), ESTIMATORS)
+    if values.get("estimator") == "pdis":
+        check_per_decision_settings(values["alpha"], values["power"])
 
 
-__all__ = ["PO2PE", "check_hyperparameters"]
+__all__ = ["ESTIMATORS", "PO2PE", "check_hyperparameters"]
