@@ -42,11 +42,11 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     "n5": ("n = 5", dict(n_episodes=5)),
     "n10_bisection": ("n = 10, step to the threshold by bisection", dict(n_episodes=10, step_search="bisection")),
     "n10_natural": ("n = 10, natural gradient", dict(n_episodes=10, direction="natural")),
-    "n10_trust_region": ("n = 10, several steps within the threshold", dict(n_episodes=10, step_rule="trust_region")),
-    "n10_per_step": (
-        "n = 10, threshold 0.18 per step of the longest episode",
-        dict(n_episodes=10, max_log_divergence_per_step=0.18),
+    "n10_natural_bisection": (
+        "n = 10, natural gradient, bisection",
+        dict(n_episodes=10, direction="natural", step_search="bisection"),
     ),
+    "n10_trust_region": ("n = 10, several steps within the threshold", dict(n_episodes=10, step_rule="trust_region")),
     "n10_shift": ("n = 10, h = R - min R", dict(n_episodes=10, shift_return=True)),
     "n10_delta0.99": ("n = 10, δ = 0.99", dict(n_episodes=10, delta=0.99)),
     "n10_C2": ("n = 10, C = 2 batches in the memory", dict(n_episodes=10, capacity=2)),
@@ -60,6 +60,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
         dict(n_episodes=5, capacity=3, max_log_divergence_per_step=0.18),
     ),
     "n5_C3_step0.3": ("n = 5, C = 3, ε0 = 0.3", dict(n_episodes=5, capacity=3, step_size=0.3)),
+    "n10_threshold150": ("n = 10, max_log_divergence = 150", dict(n_episodes=10, max_log_divergence=150.0)),
+    "n10_threshold300": ("n = 10, max_log_divergence = 300", dict(n_episodes=10, max_log_divergence=300.0)),
+    "n10_log_std-0.6": ("n = 10, log-std -0.6", dict(n_episodes=10, policy_kwargs=dict(log_std_init=-0.6))),
+    "n5_bisection": ("n = 5, bisection", dict(n_episodes=5, step_search="bisection")),
     "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
 }
 

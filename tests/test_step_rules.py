@@ -1,10 +1,13 @@
 """The step rules beyond the thesis: bisection to the threshold, the trust-region rule, the natural gradient (against
 the Hessian of the KL divergence, computed by autograd), the per-step threshold; and their checks."""
 
+import os
+
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
+import yaml
 from gymnasium import spaces
 
 from sb3_po2pe import PO2PE
@@ -153,16 +156,25 @@ def test_per_step_threshold_scales_with_the_longest_episode(monkeypatch):
     assert len(thresholds) >= 2 and thresholds == [0.25 * n for n in longest]
 
 
-def test_variants_learn_cartpole_and_default_is_unchanged():
-    """Bisection with the natural gradient learns (and would not with the step reversed); the default is untouched."""
-    settings = dict(n_episodes=10, delta=0.75, policy_kwargs=dict(log_std_init=-1.0), seed=0)
-    returns = {}
-    for name, extra in (("variant", dict(step_search="bisection", direction="natural")), ("reference", {})):
-        model = PO2PE("LinearPolicy", gym.make("RllabCartPole-v0"), **settings, **extra)
-        model.learn(total_timesteps=30_000)
-        returns[name] = [info["r"] for info in model.ep_info_buffer]
-    assert np.mean(returns["variant"]) > 1000.0  # the zero policy gets ≈ 80
-    assert np.mean(returns["variant"]) > np.mean(returns["reference"])
+def fast_settings(task: str) -> dict:
+    """PO2PE keyword arguments of ``task``'s entry in zoo_hyperparams/po2pe_fast.yml."""
+    with open(os.path.join(os.path.dirname(__file__), os.pardir, "zoo_hyperparams", "po2pe_fast.yml")) as file:
+        entry = dict(yaml.safe_load(file)[task])
+    for zoo_key in ("n_timesteps", "policy", "n_envs"):
+        entry.pop(zoo_key)
+    entry["policy_kwargs"] = eval(entry["policy_kwargs"])  # the zoo's convention: a dict literal
+    return entry
+
+
+def test_the_fast_cartpole_configuration_learns():
+    """
+    po2pe_fast.yml's Cartpole entry (n = 5, C = 5) is past 1000 after 20k steps (the zero policy gets about 80,
+    the thesis's settings about 450 there; with the gradient's sign flipped it stays below 100).
+    """
+    model = PO2PE("LinearPolicy", gym.make("RllabCartPole-v0"), seed=0, **fast_settings("RllabCartPole-v0"))
+    model.learn(total_timesteps=20_000)
+    returns = [info["r"] for info in model.ep_info_buffer][-20:]
+    assert np.mean(returns) > 1000.0
 
 
 @pytest.mark.parametrize(

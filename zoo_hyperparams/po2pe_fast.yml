@@ -1,0 +1,32 @@
+# PO²PE beyond the thesis: named configurations that learn faster at equal environment steps (issue 10,
+# docs/beyond-the-thesis.md). NOT the thesis's settings (those are po2pe.yml, the default): opt in with
+#     python -m sb3_po2pe.zoo train --algo po2pe --env RllabCartPole-v0 -conf po2pe_fast.yml
+# Every entry is its task's po2pe.yml entry with the changes named in its comment, measured with 5 seeds at
+# equal environment steps against the reference and against sb3-contrib TRPO (modern settings) and ARS
+# (docs/beyond-the-thesis.md gives the tables and the commands).
+#
+# What the measurements found (docs/beyond-the-thesis.md):
+# - smaller batches are the main lever: the divergence threshold caps the step per batch, not per sample,
+#   so n = 5-10 episodes make 10-20 times more updates per sample than n = 100 for the same trust region;
+# - on the Cartpole, reusing the last C = 5 batches through the mixture (capacity) keeps those small
+#   batches from getting stuck on some seeds (with C = 1, one seed in five stalls);
+# - with C = 1 and J = 1 δ has no effect at all (the penalty's gradient vanishes at the start of every
+#   offline optimisation and the divergence rule ignores the bound's value).
+
+# Table B.1 (Cartpole) with n = 5 episodes a batch and a memory of C = 5 batches.
+RllabCartPole-v0:
+  n_timesteps: !!float 1e6
+  policy: "LinearPolicy"
+  policy_kwargs: "dict(log_std_init=-1.0)"
+  n_envs: 1
+  n_episodes: 5
+  delta: 0.75
+  capacity: 5
+  inner_iterations: 1
+  max_offline_iterations: 10
+  penalization: true
+  shift_return: false
+  step_size: 1.0
+  power: 1.0
+  alpha: 2.0
+  gamma: 1.0
