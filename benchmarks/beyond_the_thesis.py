@@ -28,7 +28,8 @@ import time
 from typing import Any
 
 import numpy as np
-from scipy import stats
+
+from benchmarks.compare import statistics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ZOO_DIR = os.path.join(ROOT, "zoo_hyperparams")
@@ -113,23 +114,10 @@ def run_one(job: tuple[str, str, int, int, str]) -> str:
     return path
 
 
-def rolling_mean(returns: np.ndarray, window: int = WINDOW) -> np.ndarray:
-    """Mean of the last ``window`` episodes at every episode (NaN before the window is full)."""
-    out = np.full(len(returns), np.nan)
-    if len(returns) >= window:
-        cumulative = np.concatenate([[0.0], np.cumsum(returns)])
-        out[window - 1 :] = (cumulative[window:] - cumulative[:-window]) / window
-    return out
-
-
 def interval(values: np.ndarray) -> tuple[float, float]:
-    """95 % percentile-bootstrap interval of the mean across seeds (a point for fewer than two distinct values)."""
-    if len(values) < 2 or np.ptp(values) == 0:
-        return float(np.mean(values)), float(np.mean(values))
-    result = stats.bootstrap(
-        (values,), np.mean, confidence_level=0.95, n_resamples=10_000, method="percentile", rng=np.random.default_rng(0)
-    )
-    return float(result.confidence_interval.low), float(result.confidence_interval.high)
+    """95 % percentile-bootstrap interval of the mean across seeds (:mod:`benchmarks.compare.statistics`)."""
+    low, high = statistics.bootstrap_mean_interval(values)
+    return float(low), float(high)
 
 
 def seed_metrics(path: str, budget: int, thresholds: list[float]) -> dict[str, Any]:
@@ -138,10 +126,9 @@ def seed_metrics(path: str, budget: int, thresholds: list[float]) -> dict[str, A
     timesteps = np.cumsum(data["lengths"])
     keep = timesteps <= budget
     returns, timesteps = data["returns"][keep], timesteps[keep]
-    rolling = rolling_mean(returns)
-    reached = [np.flatnonzero(rolling >= threshold) for threshold in thresholds]
+    rolling = statistics.rolling_mean(returns, WINDOW)
     return dict(
-        steps_to=[float(timesteps[r[0]]) if len(r) else np.nan for r in reached],
+        steps_to=[statistics.steps_to_threshold(timesteps, rolling, threshold) for threshold in thresholds],
         final=float(rolling[-1]),
         seconds_per_million=float(data["wall"]) / float(data["steps"]) * 1e6,
     )

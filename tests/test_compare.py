@@ -435,7 +435,7 @@ def test_smoke_study_end_to_end_through_ray(local_ray: object, tmp_path: Path, c
     assert cli.main(["run", "peers", "--budget", "smoke", "--out", str(out), "--poll", "5"]) == 0
     finished = results.finished_runs(out)
     assert sorted(finished) == sorted(
-        f"{a}__RllabCartPole-v0__zoo__seed{s}" for a in ("po2pe", "trpo_modern", "ars") for s in (0, 3)
+        f"{a}__RllabCartPole-v0__zoo__seed{s}" for a in ("po2pe", "po2pe_fast", "trpo_modern", "ars") for s in (0, 3)
     )
     iterations = pd.read_csv(out / "iterations.csv")
     assert list(iterations.columns) == results.ITERATION_COLUMNS
@@ -448,29 +448,27 @@ def test_smoke_study_end_to_end_through_ray(local_ray: object, tmp_path: Path, c
     ).all()
     assert episodes["return"].notna().all() and (episodes["length"] <= 500).all()
     record = json.loads((out / "study.json").read_text())
-    assert [cell["algorithm"] for cell in record["unavailable"]] == (
-        [] if (ZOO_DIR / "po2pe_fast.yml").is_file() else ["po2pe_fast"]
-    )
+    assert record["unavailable"] == []
     progress = capsys.readouterr().err
-    assert "6/6 done" in progress and "ETA" in progress
+    assert "8/8 done" in progress and "ETA" in progress
 
     # resuming: nothing is redone
     stamps = {run_id: (results.run_folder(out, run_id) / "info.json").stat().st_mtime_ns for run_id in finished}
     assert cli.main(["run", "peers", "--budget", "smoke", "--out", str(out)]) == 0
-    assert "6 runs already finished" in capsys.readouterr().err
+    assert "8 runs already finished" in capsys.readouterr().err
     assert stamps == {run_id: (results.run_folder(out, run_id) / "info.json").stat().st_mtime_ns for run_id in finished}
     # an interrupted study (a run missing) restarts where it stopped
     lost = "ars__RllabCartPole-v0__zoo__seed3"
     os.replace(results.run_folder(out, lost), tmp_path / "lost")
     assert cli.main(["run", "peers", "--budget", "smoke", "--out", str(out)]) == 0
-    assert "5 runs already finished" in capsys.readouterr().err
+    assert "7 runs already finished" in capsys.readouterr().err
     assert sorted(results.finished_runs(out)) == sorted(finished)
     # another budget into the same folder is refused
     assert cli.main(["run", "peers", "--budget", "short", "--out", str(out)]) == 2
 
     assert cli.main(["report", str(out)]) == 0
     assert (out / "report" / "peers_RllabCartPole-v0.png").is_file()
-    assert len(pd.read_csv(out / "report" / "final_return.csv")) == 3
+    assert len(pd.read_csv(out / "report" / "final_return.csv")) == 4
 
 
 def test_failed_and_killed_runs_are_reported_and_retried(local_ray: object, tmp_path: Path) -> None:

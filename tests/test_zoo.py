@@ -258,7 +258,8 @@ def _comment_above(filename: str, key: str) -> str:
 def test_every_thesis_entry_is_checked() -> None:
     tables = set(PO2PE_TABLES) | set(POIS_TABLES) | set(TRPO_TABLES)
     checked_files = {name for name, _ in tables}
-    not_thesis = {"trpo_zoo_mlp.yml", "trpo_modern.yml", "ars.yml"}  # the modern peers: tests/test_compare.py
+    # the modern peers (tests/test_compare.py) and the beyond-the-thesis configuration (tests/test_step_rules.py)
+    not_thesis = {"trpo_zoo_mlp.yml", "trpo_modern.yml", "ars.yml", "po2pe_fast.yml"}
     assert checked_files == {path.name for path in ZOO_FILES} - not_thesis
     thesis_entries = {entry for entry in ENTRIES if entry[0] in checked_files and entry[1] != "default"}
     assert thesis_entries == tables

@@ -30,3 +30,25 @@ RllabCartPole-v0:
   power: 1.0
   alpha: 2.0
   gamma: 1.0
+
+# Table B.4 (Swimmer) with n = 10 episodes a batch and a trust region of max_log_divergence = 300 (the
+# reference's 88.72 is the float32 overflow threshold of the original code): the episodes are 500 steps long and
+# never end early, so log D of a useful step is larger than on the Cartpole. Screened on one seed (64 against 19
+# for the reference at 1M steps, docs/beyond-the-thesis.md), then measured with 5.
+RllabSwimmer-v5:
+  n_timesteps: !!float 1e6
+  policy: "LinearPolicy"
+  policy_kwargs: "dict(log_std_init=-1.0)"
+  n_envs: 1
+  n_episodes: 10
+  delta: 0.99
+  capacity: 1
+  inner_iterations: 1
+  max_offline_iterations: 10
+  penalization: true
+  shift_return: true
+  step_size: 1.0
+  power: 1.0
+  alpha: 2.0
+  gamma: 1.0
+  max_log_divergence: 300.0

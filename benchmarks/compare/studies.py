@@ -6,7 +6,7 @@ Budgets:
 
 - ``thesis``: the zoo files' own budget (the tables' iteration counts), the thesis's seeds;
 - ``short``: fits a 2-core machine in well under an hour (the first 10 % of the thesis's iterations, at most
-  1M environment steps a run, 5 seeds; ``peers``: 1M environment steps, 3 seeds, Cartpole and Swimmer);
+  1M environment steps a run, 5 seeds; ``peers``: 1M environment steps, 5 seeds, Cartpole and Swimmer);
 - ``smoke``: seconds a run (2 iterations of small batches), for the tests.
 """
 
@@ -230,7 +230,7 @@ STUDIES: dict[str, Study] = {
             x_axis="timesteps",
             budgets={
                 "smoke": Budget("smoke", equal_timesteps=2000, n_seeds=2, tasks=("RllabCartPole-v0",), smoke=True),
-                "short": Budget("short", equal_timesteps=1_000_000, n_seeds=3, tasks=("RllabCartPole-v0", "RllabSwimmer-v5")),
+                "short": Budget("short", equal_timesteps=1_000_000, n_seeds=5, tasks=("RllabCartPole-v0", "RllabSwimmer-v5")),
                 "thesis": Budget("thesis", equal_timesteps=5_000_000),
             },
         ),
