@@ -423,3 +423,22 @@ def test_hopper_observation_order_and_termination(mujoco_envs):
     _, steps, _ = rollout(env, lambda o, t: np.zeros(3, dtype=np.float32), seed=0)
     assert steps < 500  # the passive hopper falls over
     assert data.qpos[1] <= 0.7 or abs(data.qpos[2]) >= 0.2
+
+
+@pytest.mark.parametrize("env_id", ["RllabCartPole-v0", "RllabMountainCar-v0"])
+def test_algorithms_accept_the_task_by_its_id(env_id):
+    # SB3 makes an env given by id with render_mode="rgb_array" (maybe_make_env): the package's own tasks accept it
+    from sb3_po2pe import PO2PE, POIS
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Gymnasium: render_mode not among the (empty) render_modes
+        for algorithm in (PO2PE, POIS):
+            model = algorithm("LinearPolicy", env_id, n_episodes=2, shift_return=True, seed=0)
+            model.learn(10)
+            assert model.num_timesteps >= 2 and model.env.num_envs == 1
+        with pytest.raises(NotImplementedError, match="does not render"):
+            env = gym.make(env_id, render_mode="rgb_array", disable_env_checker=True)
+            env.reset(seed=0)
+            env.render()
+    with pytest.raises(ValueError, match=r"render_mode.*accepted"):
+        gym.make(env_id, render_mode="human")

@@ -140,6 +140,7 @@ def test_options_run(line_search, bound):
         (dict(bound_tolerance=float("inf")), "bound_tolerance"),
         (dict(gamma=0.0), "gamma"),
         (dict(gamma=True), "gamma"),
+        (dict(max_episode_length=0), "max_episode_length"),
     ],
 )
 def test_bad_hyperparameters_fail_at_construction(kwargs, name, monkeypatch):
@@ -161,6 +162,16 @@ def test_hyperparameters_checked_again_on_the_model():
     model.delta = 1.5
     with pytest.raises(ValueError, match="delta"):
         model._check_hyperparameters()
+
+
+def test_load_validates_the_base_class_hyperparameters_too(tmp_path):
+    model = POIS("LinearPolicy", ReachEnv(), n_episodes=3, max_episode_length=50)
+    assert model.max_episode_length == 50
+    model.save(tmp_path / "pois")
+    assert POIS.load(tmp_path / "pois", env=ReachEnv()).max_episode_length == 50
+    for name, value in (("max_episode_length", -5), ("n_episodes", 0), ("delta", 2.0)):
+        with pytest.raises(ValueError, match=name):
+            POIS.load(tmp_path / "pois", env=ReachEnv(), custom_objects={name: value})
 
 
 def test_discrete_actions_rejected():

@@ -186,6 +186,8 @@ def test_the_fast_cartpole_configuration_learns():
         (dict(max_log_divergence_per_step=float("inf")), "max_log_divergence_per_step"),
         (dict(step_rule="bound", step_search="bisection"), "step_search"),
         (dict(step_rule="steepest"), "step_rule"),
+        (dict(step_rule="bound", max_log_divergence_per_step=0.2), "max_log_divergence_per_step"),
+        (dict(estimator="pdis", direction="natural"), "direction"),
     ],
 )
 def test_bad_variant_settings_fail_at_construction(kwargs, name):

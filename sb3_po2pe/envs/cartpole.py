@@ -50,6 +50,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_po2pe.envs import _box2d_constants as b2c
+from sb3_po2pe.envs.rendering import check_render_mode, render_unavailable
 
 CART_WIDTH = 4.0 / math.sqrt(12.0)
 CART_HEIGHT = 3.0 / math.sqrt(12.0)
@@ -169,7 +170,7 @@ class RllabCartPoleEnv(gym.Env):
     :param reset_artifact: reproduce how rllab's reset left the pole off its hinge (see the module docstring)
     :param normalized_actions: act in [-1, 1] (force = 10 * action), like rllab's ``normalize`` wrapper that its
         experiments usually applied; by default the action is the force in N, as in rllab's raw environment
-    :param render_mode: only ``None`` is supported
+    :param render_mode: ``None``, or ``"rgb_array"`` (what SB3 passes for an env id), with which ``render()`` raises
     """
 
     metadata = {"render_modes": [], "render_fps": 20}
@@ -190,8 +191,7 @@ class RllabCartPoleEnv(gym.Env):
 
     def __init__(self, reset_artifact: bool = True, normalized_actions: bool = False, render_mode: str | None = None) -> None:
         super().__init__()
-        if render_mode is not None:
-            raise ValueError("RllabCartPoleEnv does not render")
+        check_render_mode("RllabCartPoleEnv", render_mode)
         self.render_mode = render_mode
         self.reset_artifact = reset_artifact
         self.normalized_actions = normalized_actions
@@ -273,6 +273,10 @@ class RllabCartPoleEnv(gym.Env):
         terminated = abs(x) > MAX_CART_POS or abs(theta) > MAX_POLE_ANGLE
         reward = 0.0 if terminated else alive_reward(cos, u)
         return np.array(state, dtype=np.float32), reward, terminated, False, {}
+
+    def render(self) -> None:
+        """The task does not draw itself: raises ``NotImplementedError``."""
+        render_unavailable("RllabCartPoleEnv", self.render_mode)
 
 
 def action_space(normalized_actions: bool) -> spaces.Box:

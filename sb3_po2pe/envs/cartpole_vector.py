@@ -35,6 +35,7 @@ from gymnasium.vector.utils import batch_space
 from sb3_po2pe.common.validation import check_choice, check_integer
 from sb3_po2pe.envs import _box2d_constants as b2c
 from sb3_po2pe.envs import cartpole as cp
+from sb3_po2pe.envs.rendering import check_render_mode, render_unavailable
 
 
 class RllabCartPoleVectorEnv(VectorEnv):
@@ -46,7 +47,7 @@ class RllabCartPoleVectorEnv(VectorEnv):
     :param reset_artifact: as :class:`~sb3_po2pe.envs.cartpole.RllabCartPoleEnv`
     :param normalized_actions: as :class:`~sb3_po2pe.envs.cartpole.RllabCartPoleEnv` (the registered id: True)
     :param autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default), ``SAME_STEP`` or ``DISABLED`` (or their values)
-    :param render_mode: only ``None`` is supported
+    :param render_mode: ``None``, or ``"rgb_array"`` (what SB3 passes for an env id), with which ``render()`` raises
     """
 
     metadata = {"render_modes": [], "render_fps": 20, "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -65,8 +66,7 @@ class RllabCartPoleVectorEnv(VectorEnv):
             check_integer("max_episode_steps", max_episode_steps, 1)
         modes = [mode.value for mode in AutoresetMode]
         check_choice("autoreset_mode", getattr(autoreset_mode, "value", autoreset_mode), modes)
-        if render_mode is not None:
-            raise ValueError(f"render_mode: RllabCartPoleVectorEnv does not render, only None, got {render_mode!r}")
+        check_render_mode("RllabCartPoleVectorEnv", render_mode)
         self.num_envs = int(num_envs)
         self.max_episode_steps = max_episode_steps
         self.reset_artifact = bool(reset_artifact)
@@ -269,6 +269,10 @@ class RllabCartPoleVectorEnv(VectorEnv):
         else:
             x[gap], theta[gap] = cp.close_hinge(x[gap], theta[gap], self._hinge_gap[gap], trig=np)
         self._hinge_gap[gap] = 0.0
+
+    def render(self) -> None:
+        """The task does not draw itself: raises ``NotImplementedError``."""
+        render_unavailable("RllabCartPoleVectorEnv", self.render_mode)
 
 
 #: start states drawn at a time from a sub-environment's generator

@@ -42,6 +42,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_po2pe.envs.rendering import check_render_mode, render_unavailable
+
 try:
     import Box2D
 except ImportError as error:  # pragma: no cover - box2d is a dependency of the package
@@ -96,7 +98,7 @@ class RllabMountainCarEnv(gym.Env):
     :param height_bonus: weight of the car's height in the reward (rllab: 1)
     :param goal_cart_pos: horizontal position that ends the episode successfully (rllab: 0.6)
     :param max_cart_pos: ``|x|`` at which the episode ends (rllab: 2, the hill tops)
-    :param render_mode: only ``None`` is supported
+    :param render_mode: ``None``, or ``"rgb_array"`` (what SB3 passes for an env id), with which ``render()`` raises
     """
 
     metadata = {"render_modes": [], "render_fps": 20}
@@ -110,8 +112,7 @@ class RllabMountainCarEnv(gym.Env):
         render_mode: str | None = None,
     ) -> None:
         super().__init__()
-        if render_mode is not None:
-            raise ValueError("RllabMountainCarEnv does not render")
+        check_render_mode("RllabMountainCarEnv", render_mode)
         self.render_mode = render_mode
         self.height_bonus = height_bonus
         self.goal_cart_pos = goal_cart_pos
@@ -173,3 +174,7 @@ class RllabMountainCarEnv(gym.Env):
         reward = -1.0 + self.height_bonus * y
         terminated = bool(x >= self.goal_cart_pos or abs(x) >= self.max_cart_pos)
         return np.array([x, cart.linearVelocity[0]], dtype=np.float32), reward, terminated, False, {"height": y}
+
+    def render(self) -> None:
+        """The task does not draw itself: raises ``NotImplementedError``."""
+        render_unavailable("RllabMountainCarEnv", self.render_mode)

@@ -468,7 +468,7 @@ class OfflineResult:
     parameters: th.Tensor  #: the new behavioural parameters
     initial: BoundTerms  #: bound terms at the start
     n_steps: int  #: gradient steps taken
-    n_halvings: int  #: step halvings, over all steps
+    n_halvings: int  #: rejected candidate steps, over all steps (each halved, but the last when all are rejected)
     last_fraction: float  #: ε of the last accepted step (0 when none)
 
 

@@ -401,9 +401,16 @@ def check_hyperparameters(**values: Any) -> None:
         raise ValueError("step_search: 'bisection' needs a divergence threshold (step_rule 'divergence' or 'trust_region')")
     check_choice("direction", values.get("direction", "gradient"), DIRECTIONS)
     check_choice("confidence", values["confidence"], CONFIDENCE_FORMS)
+    if per_step is not None and values["step_rule"] == "bound":
+        raise ValueError(
+            "max_log_divergence_per_step: a divergence threshold has no effect with step_rule='bound' (which compares "
+            "bounds); use step_rule 'divergence' or 'trust_region', or max_log_divergence_per_step=None"
+        )
     check_choice("estimator", values.get("estimator", "is"), ESTIMATORS)
     if values.get("estimator") == "pdis":
         check_per_decision_settings(values["alpha"], values["power"])
+        if values.get("direction") == "natural":
+            raise ValueError("direction: 'natural' is not available with estimator='pdis'; use direction='gradient'")
 
 
 __all__ = ["ESTIMATORS", "PO2PE", "check_hyperparameters"]

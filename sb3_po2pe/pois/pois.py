@@ -59,6 +59,9 @@ class POIS(EpisodicAlgorithm):
     :param gradient_tolerance: the offline optimisation stops when the gradient norm falls below it (1e-4)
     :param bound_tolerance: ... or when a line search improves the surrogate by less than this (1e-4)
     :param gamma: discount of the returns (1 in the thesis)
+    :param max_episode_length: an episode that has not ended after this many steps stops ``learn()`` with a
+        ``ValueError`` (episodes are never cut short; bound them with a ``TimeLimit``). None: 10 000, or the
+        environments' ``spec.max_episode_steps`` if that is longer
     :param stats_window_size: window of the ``rollout/ep_*_mean`` statistics
     :param tensorboard_log: tensorboard log folder (None: no tensorboard)
     :param policy_kwargs: keyword arguments of the policy (``net_arch``, ``log_std_init``, ``learn_std``,
@@ -83,6 +86,7 @@ class POIS(EpisodicAlgorithm):
         gradient_tolerance: float = 1e-4,
         bound_tolerance: float = 1e-4,
         gamma: float = 1.0,
+        max_episode_length: int | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -108,6 +112,7 @@ class POIS(EpisodicAlgorithm):
             env,
             n_episodes=n_episodes,
             gamma=gamma,
+            max_episode_length=max_episode_length,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -129,6 +134,7 @@ class POIS(EpisodicAlgorithm):
 
     def _check_hyperparameters(self) -> None:
         """Check the hyper-parameters the model holds (e.g. after ``load()`` or a change by hand)."""
+        super()._check_hyperparameters()
         check_hyperparameters(**{name: getattr(self, name) for name in HYPERPARAMETERS})
 
     # -----------------------------------------------------------------------------------------------
