@@ -472,3 +472,19 @@ def test_on_policy_net_arch_dict_is_accepted():
     model.learn(100)
     with pytest.raises(ValueError, match=r"net_arch must be a list of hidden layer sizes.*dict\(pi=\[\.\.\.\]\)"):
         PO2PE("MlpPolicy", pendulum(), policy_kwargs=dict(net_arch=dict(qf=[8])))
+
+
+def test_drifting_observation_statistics_with_a_memory_of_several_batches_warn():
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    def make(training: bool, capacity: int) -> PO2PE:
+        env = VecNormalize(DummyVecEnv([lambda: gym.make("Pendulum-v1")]), norm_obs=True, norm_reward=False)
+        env.training = training
+        return PO2PE("LinearPolicy", env, n_episodes=1, capacity=capacity, shift_return=True, seed=0)
+
+    with pytest.warns(UserWarning, match="VecNormalize.*capacity > 1"):
+        make(training=True, capacity=2).learn(10)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        make(training=False, capacity=2).learn(10)  # frozen statistics
+        make(training=True, capacity=1).learn(10)  # one batch: one set of statistics
