@@ -469,6 +469,17 @@ def test_smoke_study_end_to_end_through_ray(local_ray: object, tmp_path: Path, c
     assert cli.main(["report", str(out)]) == 0
     assert (out / "report" / "peers_RllabCartPole-v0.png").is_file()
     assert len(pd.read_csv(out / "report" / "final_return.csv")) == 4
+    text = (out / "report" / "summary.md").read_text()
+    assert "other settings" not in text and "outside the grid" not in text
+    # a run whose settings changed since, and one outside the last command's grid, are said to be in the tables
+    record = json.loads((out / "study.json").read_text())
+    record["fingerprints"][lost] = "0" * 16
+    record["runs"].remove("po2pe__RllabCartPole-v0__zoo__seed0")
+    (out / "study.json").write_text(json.dumps(record))
+    assert cli.main(["report", str(out)]) == 0
+    text = (out / "report" / "summary.md").read_text()
+    assert f"1 runs were made with other settings** than the study's at its last `run` (zoo file or budget" in text
+    assert lost in text and "1 runs of the folder are outside the grid" in text
 
 
 def test_failed_and_killed_runs_are_reported_and_retried(local_ray: object, tmp_path: Path) -> None:

@@ -109,6 +109,7 @@ def prepare_folder(
         "equal_timesteps": specs[0].equal_timesteps if specs else None,
         "machine": f"{os.cpu_count()} CPU cores, {platform.machine()}",
         "runs": [spec.run_id for spec in specs],
+        "fingerprints": {spec.run_id: spec.fingerprint() for spec in specs},
         "unavailable": [vars(cell) for cell in unavailable],
     }
     path.write_text(json.dumps(record, indent=1))

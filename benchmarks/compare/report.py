@@ -370,6 +370,21 @@ def summary(
     if failures:
         runs_line += f"; {len(failures)} failed attempts logged in failures.jsonl"
     lines.append(runs_line + ".")
+    fingerprints = record.get("fingerprints", {})
+    stale = [
+        run_id for run_id, info in stored.items() if run_id in fingerprints and info.get("fingerprint") != fingerprints[run_id]
+    ]
+    if stale:
+        lines.append(
+            f"**{len(stale)} runs were made with other settings** than the study's at its last `run` (zoo file or budget "
+            f"changed since; they are included): {', '.join(stale[:6])}{', ...' if len(stale) > 6 else ''}."
+        )
+    extra = [run_id for run_id in stored if run_id not in record["runs"]]
+    if extra:
+        lines.append(
+            f"{len(extra)} runs of the folder are outside the grid of the last `run` (an earlier command's; included): "
+            f"{', '.join(extra[:6])}{', ...' if len(extra) > 6 else ''}."
+        )
     for cell in record.get("unavailable", []):
         lines.append(f"Not run (unavailable when the study ran): {cell['algorithm']} on {cell['task']}: {cell['reason']}.")
     if data.original is not None and len(data.original):
