@@ -41,6 +41,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -67,6 +68,7 @@ def bare_loop(task: str, n_steps: int, seed: int) -> float:
     """Steps per second of a numpy linear-Gaussian policy stepping the raw Gymnasium env."""
     env = make_env(task)
     rng = np.random.default_rng(seed)
+    assert isinstance(env.observation_space, spaces.Box) and isinstance(env.action_space, spaces.Box)
     obs_dim = env.observation_space.shape[0]
     act_dim = env.action_space.shape[0]
     weight = rng.normal(scale=0.1, size=(obs_dim, act_dim))
@@ -87,6 +89,7 @@ def sb3_collection(task: str, n_steps: int, seed: int) -> float:
     """Steps per second of SB3's on-policy collection loop (PPO, linear policy, one env)."""
     model = PPO("MlpPolicy", make_env(task), n_steps=n_steps, policy_kwargs=dict(net_arch=dict(pi=[], vf=[])), seed=seed)
     _, callback = model._setup_learn(n_steps)
+    assert model.env is not None
     start = time.perf_counter()
     model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=n_steps)
     return n_steps / (time.perf_counter() - start)
@@ -127,6 +130,7 @@ def po2pe_learn(task: str, n_episodes: int, n_batches: int, seed: int) -> tuple[
 def offline_optimisation_time(task: str, n_episodes: int = 100, horizon: int = HORIZON, repeats: int = 3) -> float:
     """Seconds for one offline optimisation (objective set-up and one divergence-rule step)."""
     env = make_env(task)
+    assert isinstance(env.observation_space, spaces.Box) and isinstance(env.action_space, spaces.Box)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     model = PO2PE("LinearPolicy", env, n_episodes=n_episodes, seed=0)
     rng = np.random.default_rng(0)
@@ -401,6 +405,7 @@ def zoo_section(rounds: int) -> None:
 # --------------------------------------------------------------------------------------------- subprocess
 def vec_env_rate(task: str, vec_env_cls: type, n_steps: int, seed: int) -> float:
     env = make_vec_env(task, 2, seed=seed, vec_env_cls=vec_env_cls, env_kwargs={"max_episode_steps": HORIZON})
+    assert env.action_space.shape is not None
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(n_steps, 2, *env.action_space.shape))
     env.reset()
     start = time.perf_counter()

@@ -478,7 +478,7 @@ def test_smoke_study_end_to_end_through_ray(local_ray: object, tmp_path: Path, c
     (out / "study.json").write_text(json.dumps(record))
     assert cli.main(["report", str(out)]) == 0
     text = (out / "report" / "summary.md").read_text()
-    assert f"1 runs were made with other settings** than the study's at its last `run` (zoo file or budget" in text
+    assert "1 runs were made with other settings** than the study's at its last `run` (zoo file or budget" in text
     assert lost in text and "1 runs of the folder are outside the grid" in text
 
 
