@@ -3,8 +3,9 @@ Does PO²PE's collection keep up with many environments? ``learn()`` against a b
 vectorised environment, in the same process, for this checkout and (``--before REV``) for an older commit.
 
 The environment is :class:`VectorCartPole`, Gymnasium's cart-pole dynamics with a continuous force for
-``n_envs`` carts at once, written on :class:`sb3_po2pe.common.vec_env.ArrayVecEnv` (one numpy call per vector
-step, same-step auto-reset and ``terminal_observation`` like SB3's DummyVecEnv). Both the bare loop and PO²PE
+``n_envs`` carts at once, written on :class:`sb3_po2pe.common.vec_env.NumpyVectorEnv` (one numpy call per vector
+step, same-step auto-reset) and seen by SB3 through :class:`sb3_po2pe.common.env_util.NativeVecEnv`
+(``terminal_observation`` and Monitor's statistics like SB3's DummyVecEnv). Both the bare loop and PO²PE
 start from the same balancing linear policy, so that episodes last their full 500 steps and the comparison
 measures the per-step cost, not the policy.
 
@@ -18,8 +19,10 @@ Reported: environment steps per second, the ratio ``learn / bare`` (median over 
 vector step of the bare loop and of PO²PE's collection (their difference is PO²PE's per-step overhead).
 
 ``--before REV`` measures REV's package too (``git archive REV sb3_po2pe``), with this checkout's
-``sb3_po2pe/common/vec_env.py`` copied in so that the same ArrayVecEnv exists there; each measurement runs in its
-own subprocess.
+``sb3_po2pe/common/vec_env.py`` and ``env_util.py`` copied in so that the same vectorised tasks exist there; each
+measurement runs in its own subprocess. (The figures of ``docs/reliability.md`` were measured with this script as
+of commit 11c6230..710124f, when the tasks were written on an SB3 VecEnv base, ``ArrayVecEnv``, since folded into
+``NumpyVectorEnv`` + ``NativeVecEnv``.)
 
 ``--task null`` replaces the cart-pole by a task that costs almost nothing (zero observations, fixed episode
 lengths of 50 to 99 steps), so that the collection's own cost per vector step shows, for any number of
@@ -56,10 +59,11 @@ GAINS = np.array([0.3, 0.5, 4.0, 0.8])
 STD = float(np.exp(-1.0))
 
 
-def vector_cart_pole(num_envs: int):  # the class is built here: ArrayVecEnv is imported in the measuring process
-    from sb3_po2pe.common.vec_env import ArrayVecEnv
+def vector_cart_pole(num_envs: int):  # the class is built here: the base is imported in the measuring process
+    from sb3_po2pe.common.env_util import NativeVecEnv
+    from sb3_po2pe.common.vec_env import NumpyVectorEnv
 
-    class VectorCartPole(ArrayVecEnv):
+    class VectorCartPole(NumpyVectorEnv):
         """Gymnasium's CartPole (Euler, 0.02 s) with force 10 a, a in [-1, 1]; reward 1 a step; 500-step limit."""
 
         gravity, cart_mass, pole_mass, half_length, force_mag, tau = 9.8, 1.0, 0.1, 0.5, 10.0, 0.02
@@ -90,14 +94,15 @@ def vector_cart_pole(num_envs: int):  # the class is built here: ArrayVecEnv is 
             terminated = (np.abs(self.state[:, 0]) > 2.4) | (np.abs(self.state[:, 2]) > 0.2095)
             return self.state.astype(np.float32), np.ones(self.num_envs), terminated
 
-    return VectorCartPole(num_envs)
+    return NativeVecEnv(VectorCartPole(num_envs))
 
 
 def null_task(num_envs: int):
     """A task that costs almost nothing: zero observations, reward 1, episodes of 50 to 99 steps (by environment)."""
-    from sb3_po2pe.common.vec_env import ArrayVecEnv
+    from sb3_po2pe.common.env_util import NativeVecEnv
+    from sb3_po2pe.common.vec_env import NumpyVectorEnv
 
-    class NullTask(ArrayVecEnv):
+    class NullTask(NumpyVectorEnv):
         def __init__(self, n: int):
             super().__init__(n, spaces.Box(-1.0, 1.0, (4,), np.float32), spaces.Box(-1.0, 1.0, (1,), np.float32))
             self.t = np.zeros(n, dtype=np.int64)
@@ -111,7 +116,7 @@ def null_task(num_envs: int):
             self.t += 1
             return np.zeros((self.num_envs, 4), np.float32), np.ones(self.num_envs), self.t >= self.length
 
-    return NullTask(num_envs)
+    return NativeVecEnv(NullTask(num_envs))
 
 
 TASKS = {"cartpole": vector_cart_pole, "null": null_task}
@@ -198,11 +203,12 @@ def run_measurement(package_root: Path, args: argparse.Namespace) -> list[dict]:
 
 
 def package_at(revision: str, target: Path) -> Path:
-    """REV's ``sb3_po2pe`` under ``target``, with this checkout's vec_env.py (for ArrayVecEnv)."""
+    """REV's ``sb3_po2pe`` under ``target``, with this checkout's vec_env.py and env_util.py (for the tasks)."""
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", revision, "sb3_po2pe"], check=True, capture_output=True)
     with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
         tar.extractall(target, filter="data")
-    shutil.copy(ROOT / "sb3_po2pe" / "common" / "vec_env.py", target / "sb3_po2pe" / "common" / "vec_env.py")
+    for name in ("vec_env.py", "env_util.py"):
+        shutil.copy(ROOT / "sb3_po2pe" / "common" / name, target / "sb3_po2pe" / "common" / name)
     return target
 
 

@@ -1,6 +1,7 @@
 """
-The array-based episode collector against a per-environment reference, and ArrayVecEnv, the numpy VecEnv base
-class, with PO2PE: exact quotas, unbiased batches, SB3's episode statistics from the episode ends only.
+The array-based episode collector against a per-environment reference, and NumpyVectorEnv, the base of numpy
+vectorised tasks, through NativeVecEnv with PO2PE: exact quotas, unbiased batches, SB3's episode statistics from
+the episode ends only.
 """
 
 import numpy as np
@@ -8,8 +9,9 @@ import pytest
 from gymnasium import spaces
 
 from sb3_po2pe import PO2PE
+from sb3_po2pe.common.env_util import NativeVecEnv
 from sb3_po2pe.common.memory import EpisodeCollector
-from sb3_po2pe.common.vec_env import ArrayVecEnv
+from sb3_po2pe.common.vec_env import NumpyVectorEnv
 
 
 def reference_batch(stream, n_episodes, n_envs, gamma):
@@ -90,11 +92,12 @@ def test_collector_deadline_follows_the_oldest_owed_episode():
         EpisodeCollector(2, 1, 1.0).batch(np.zeros(1), np.zeros(1))
 
 
-class VectorCoinLength(ArrayVecEnv):
+class CoinLength(NumpyVectorEnv):
     """Episodes of length 1 or 8 with probability ½ each, whatever the actions; reward 1 per step, obs = step."""
 
-    def __init__(self, num_envs: int):
-        super().__init__(num_envs, spaces.Box(0, 10, (1,), np.float32), spaces.Box(-1, 1, (1,), np.float32))
+    def __init__(self, num_envs: int, max_episode_steps: int | None = None):
+        box = spaces.Box(0, 10, (1,), np.float32)
+        super().__init__(num_envs, box, spaces.Box(-1, 1, (1,), np.float32), max_episode_steps)
         self.t = np.zeros(num_envs)
         self.length = np.ones(num_envs)
 
@@ -108,8 +111,13 @@ class VectorCoinLength(ArrayVecEnv):
         return self.t[:, None].astype(np.float32), np.ones(self.num_envs), self.t >= self.length
 
 
-def test_array_vec_env_resets_in_the_same_step_like_dummy_vec_env():
-    env = VectorCoinLength(6)
+def coin_length_vec_env(num_envs: int, max_episode_steps: int | None = None) -> NativeVecEnv:
+    """SB3's view of :class:`CoinLength`."""
+    return NativeVecEnv(CoinLength(num_envs, max_episode_steps))
+
+
+def test_numpy_vector_env_resets_in_the_same_step_like_dummy_vec_env():
+    env = coin_length_vec_env(6)
     env.seed(3)
     first = env.reset()
     assert first.shape == (6, 1) and (first == 0).all()
@@ -127,25 +135,25 @@ def test_array_vec_env_resets_in_the_same_step_like_dummy_vec_env():
     assert np.array_equal(env.step(np.zeros((6, 1)))[2], dones)  # seed(s) then reset() reproduces the episodes
 
 
-def test_array_vec_env_time_limit_truncates():
-    class Forever(VectorCoinLength):
+def test_numpy_vector_env_time_limit_truncates():
+    class Forever(CoinLength):
         def _step_envs(self, actions):
             obs, rewards, _ = super()._step_envs(actions)
             return obs, rewards, np.zeros(self.num_envs, bool)
 
-    env = Forever(2)
-    env.max_episode_steps = 3
+    env = NativeVecEnv(Forever(2, max_episode_steps=3))
     env.reset()
     for _ in range(2):
         assert not env.step(np.zeros((2, 1)))[2].any()
-    _, _, dones, infos = env.step(np.zeros((2, 1)))
+    obs, _, dones, infos = env.step(np.zeros((2, 1)))
     assert dones.all() and all(info["TimeLimit.truncated"] for info in infos)
+    assert (obs == 0).all() and all(info["terminal_observation"][0] == 3 for info in infos)
 
 
 def test_many_environments_give_exact_batches_and_sb3_sees_only_episode_ends():
     n_envs = 50
 
-    class Counted(VectorCoinLength):
+    class Counted(NativeVecEnv):
         ends = 0
 
         def step_wait(self):
@@ -153,7 +161,7 @@ def test_many_environments_give_exact_batches_and_sb3_sees_only_episode_ends():
             Counted.ends += int(result[2].sum())
             return result
 
-    model = PO2PE("LinearPolicy", Counted(n_envs), n_episodes=n_envs, seed=2)
+    model = PO2PE("LinearPolicy", Counted(CoinLength(n_envs)), n_episodes=n_envs, seed=2)
     passed = []
     original = model._update_info_buffer
 
@@ -174,7 +182,7 @@ def test_many_environments_give_exact_batches_and_sb3_sees_only_episode_ends():
 
 def test_quota_keeps_many_environments_unbiased():
     n_envs = 40
-    model = PO2PE("LinearPolicy", VectorCoinLength(n_envs), n_episodes=n_envs, capacity=1, seed=5)
+    model = PO2PE("LinearPolicy", coin_length_vec_env(n_envs), n_episodes=n_envs, capacity=1, seed=5)
     batches = []
 
     def keep(batch):
