@@ -19,6 +19,12 @@ Usage::
     python -m benchmarks.beyond_the_thesis run --task RllabCartPole-v0 --variants reference n10 n5_C3 --seeds 0 1 2
     python -m benchmarks.beyond_the_thesis report --task RllabCartPole-v0 --variants reference n10 n5_C3
     python -m benchmarks.beyond_the_thesis list
+    python -m benchmarks.beyond_the_thesis peers --out runs/peers   # the headline table of a benchmarks.compare study
+
+``peers`` reads a study of ``python -m benchmarks.compare`` (e.g. ``run peers --budget short``, which runs the
+reference, ``po2pe_fast`` and the modern peers on Ray at equal environment steps) and prints, per task, one row per
+algorithm: the steps to each threshold of the study, the final return with its interval and width, and the wall
+time per million steps.
 """
 
 import argparse
@@ -162,9 +168,48 @@ def report(task: str, variants: list[str], out: str, budget: int, thresholds: li
     return "\n".join(lines)
 
 
+def peers_table(out: str) -> str:
+    """The headline table of a ``benchmarks.compare`` study folder: per task, one row per algorithm."""
+    from pathlib import Path
+
+    from benchmarks.compare import report as compare_report
+    from benchmarks.compare import studies
+
+    data = compare_report.load(Path(out))
+    final = compare_report.final_returns(data)
+    per_run = compare_report.run_steps_to_threshold(data)
+    wall = compare_report.wall_table(Path(out)).set_index(["algorithm", "task"])["seconds_per_million_steps"]
+    lines = []
+    for task, task_final in final.groupby("task", sort=False):
+        thresholds = studies.THRESHOLDS.get(str(task), ())
+        header = ["algorithm", "seeds"] + [f"steps to {t:g}" for t in thresholds]
+        header += ["final return [95 % CI]", "CI width", "s per 1M steps"]
+        lines += [f"**{task}**, {data.equal_timesteps or 0:,} steps a run", "", "| " + " | ".join(header) + " |"]
+        lines.append("|" + "---|" * len(header))
+        for algorithm, group in task_final.groupby("algorithm", sort=False):
+            cells = [compare_report._algo(str(algorithm)), str(len(group))]
+            for threshold in thresholds:
+                rows = per_run[(per_run["algorithm"] == algorithm) & (per_run["task"] == task)]
+                steps = rows[rows["threshold"] == threshold]["steps"].to_numpy(dtype=float)
+                if len(steps) and np.isfinite(steps).all():
+                    low, high = interval(steps)
+                    cells.append(f"{steps.mean() / 1e3:.0f}k [{low / 1e3:.0f}, {high / 1e3:.0f}]")
+                else:
+                    each = ", ".join(f"{v / 1e3:.0f}k" if np.isfinite(v) else "–" for v in steps)
+                    cells.append(f"{np.isfinite(steps).sum()}/{len(steps)} seeds ({each})")
+            values = group["final_return"].to_numpy()
+            low, high = interval(values)
+            digits = 0 if abs(values.mean()) >= 100 else 1
+            cells += [f"{values.mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]", f"{high - low:.{digits}f}"]
+            cells.append(f"{wall.get((algorithm, task), float('nan')):.0f}")
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("command", choices=["run", "report", "list"])
+    parser.add_argument("command", choices=["run", "report", "list", "peers"])
     parser.add_argument("--task", default="RllabCartPole-v0")
     parser.add_argument("--variants", nargs="+", default=["reference"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -173,6 +218,9 @@ def main() -> None:
     parser.add_argument("--procs", type=int, default=1, help="runs in parallel")
     parser.add_argument("--out", default=os.path.join("runs", "beyond_the_thesis"))
     args = parser.parse_args()
+    if args.command == "peers":
+        print(peers_table(args.out))
+        return
     if args.command == "list":
         for name, (what, _) in VARIANTS.items():
             print(f"{name:18s} {what}")
