@@ -70,6 +70,11 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     "n10_threshold150": ("n = 10, max_log_divergence = 150", dict(n_episodes=10, max_log_divergence=150.0)),
     "n10_threshold300": ("n = 10, max_log_divergence = 300", dict(n_episodes=10, max_log_divergence=300.0)),
     "n10_log_std-0.6": ("n = 10, log-std -0.6", dict(n_episodes=10, policy_kwargs=dict(log_std_init=-0.6))),
+    "n20_threshold300": ("n = 20, max_log_divergence = 300", dict(n_episodes=20, max_log_divergence=300.0)),
+    "n10_C2_threshold300": (
+        "n = 10, C = 2, max_log_divergence = 300",
+        dict(n_episodes=10, capacity=2, max_log_divergence=300.0),
+    ),
     "n5_bisection": ("n = 5, bisection", dict(n_episodes=5, step_search="bisection")),
     "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
 }
