@@ -31,16 +31,17 @@ RllabCartPole-v0:
   alpha: 2.0
   gamma: 1.0
 
-# Table B.4 (Swimmer) with n = 10 episodes a batch and a trust region of max_log_divergence = 300 (the
+# Table B.4 (Swimmer) with n = 20 episodes a batch and a trust region of max_log_divergence = 300 (the
 # reference's 88.72 is the float32 overflow threshold of the original code): the episodes are 500 steps long and
-# never end early, so log D of a useful step is larger than on the Cartpole. Screened on one seed (64 against 19
-# for the reference at 1M steps, docs/beyond-the-thesis.md), then measured with 5.
+# never end early, so log D of a useful step is larger than on the Cartpole. Screened with 5 seeds at 1M steps
+# (docs/beyond-the-thesis.md): 78 [73, 82] against 69 [43, 85] for n = 10 (one seed of five stalled at 17) and 28
+# for the reference.
 RllabSwimmer-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
   policy_kwargs: "dict(log_std_init=-1.0)"
   n_envs: 1
-  n_episodes: 10
+  n_episodes: 20
   delta: 0.99
   capacity: 1
   inner_iterations: 1
