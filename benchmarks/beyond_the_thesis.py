@@ -76,6 +76,19 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
         dict(n_episodes=10, capacity=2, max_log_divergence=300.0),
     ),
     "n5_bisection": ("n = 5, bisection", dict(n_episodes=5, step_search="bisection")),
+    "optuna_cartpole": (
+        "the best of 30 trials of the zoo's -optimize on the Cartpole (200k steps a trial, deterministic evaluation)",
+        dict(
+            n_episodes=10,
+            capacity=5,
+            delta=1.0 - 0.017544634800346532,
+            step_size=0.11981339348640369,
+            power=4.0,
+            max_log_divergence=99.11627870090032,
+            direction="natural",
+            policy_kwargs=dict(log_std_init=-0.5780228412991326),
+        ),
+    ),
     "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
 }
 
