@@ -202,12 +202,14 @@ def peers_table(out: str) -> str:
         thresholds = studies.THRESHOLDS.get(str(task), ())
         header = ["algorithm", "seeds"] + [f"steps to {t:g}" for t in thresholds]
         header += ["final return [95 % CI]", "CI width", "s per 1M steps"]
-        lines += [f"**{task}**, {data.equal_timesteps or 0:,} steps a run", "", "| " + " | ".join(header) + " |"]
+        seeds = ", ".join(str(seed) for seed in sorted(task_final["seed"].unique()))
+        lines += [f"**{task}**, {data.equal_timesteps or 0:,} steps a run, seeds {seeds} (lists in this order)", ""]
+        lines.append("| " + " | ".join(header) + " |")
         lines.append("|" + "---|" * len(header))
         for algorithm, group in task_final.groupby("algorithm", sort=False):
             cells = [compare_report._algo(str(algorithm)), str(len(group))]
             for threshold in thresholds:
-                rows = per_run[(per_run["algorithm"] == algorithm) & (per_run["task"] == task)]
+                rows = per_run[(per_run["algorithm"] == algorithm) & (per_run["task"] == task)].sort_values("seed")
                 steps = rows[rows["threshold"] == threshold]["steps"].to_numpy(dtype=float)
                 if len(steps) and np.isfinite(steps).all():
                     low, high = interval(steps)
