@@ -259,12 +259,24 @@ class EpisodicAlgorithm(OnPolicyAlgorithm):
                 "env: VecNormalize(norm_reward=True) rescales rewards from batch to batch, which breaks the importance "
                 "weights across batches; use norm_reward=False"
             )
+        if self._batches_in_memory() > 1 and vec_normalize is not None and vec_normalize.norm_obs and vec_normalize.training:
+            warnings.warn(
+                "env: VecNormalize(norm_obs=True) updates its statistics while training, so with capacity > 1 the "
+                "memory's older batches hold observations normalised with other statistics than the newest one's, "
+                "which biases the importance weights across the memory. Freeze the statistics after a warm-up "
+                "(env.training = False) or use capacity=1.",
+                stacklevel=3,
+            )
         if reset_env:
             self._needs_reset = False  # SB3 has just reset the environments
         self._episode_length_limit = self._max_episode_length(self.env)
         if self.rollout_buffer is None or self.rollout_buffer.n_envs != self.env.num_envs:
             self.rollout_buffer = EpisodeCollector(self.n_episodes, self.env.num_envs, self.gamma)
         return total_timesteps, callback
+
+    def _batches_in_memory(self) -> int:
+        """How many batches the optimisation weighs together (1: only the newest; PO²PE: its ``capacity``)."""
+        return 1
 
     def _max_episode_length(self, env: VecEnv) -> int:
         """``max_episode_length``, or by default 10 000 steps or the environments' own time limit if longer."""

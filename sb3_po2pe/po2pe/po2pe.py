@@ -1,14 +1,11 @@
 """PO²PE: Policy Optimization via Optimal Policy Evaluation (thesis Algorithm 4.1) for Stable-Baselines3."""
 
 import math
-import warnings
 from typing import Any, TypeVar, Union
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
-from stable_baselines3.common.vec_env import unwrap_vec_normalize
 
 from sb3_po2pe.common.episodic_algorithm import EpisodicAlgorithm
 from sb3_po2pe.common.importance_sampling import CONFIDENCE_FORMS, LOG_FLOAT32_MAX, effective_sample_size
@@ -206,27 +203,8 @@ class PO2PE(EpisodicAlgorithm):
             self._target_parameters = self._behavioural_parameters()
             self._target_log_std = self._behavioural_log_std()
 
-    def _setup_learn(
-        self,
-        total_timesteps: int,
-        callback: MaybeCallback = None,
-        reset_num_timesteps: bool = True,
-        tb_log_name: str = "run",
-        progress_bar: bool = False,
-    ) -> tuple[int, BaseCallback]:
-        total_timesteps, callback = super()._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
-        )
-        vec_normalize = unwrap_vec_normalize(self.env) if self.env is not None else None
-        if self.capacity > 1 and vec_normalize is not None and vec_normalize.norm_obs and vec_normalize.training:
-            warnings.warn(
-                "env: VecNormalize(norm_obs=True) updates its statistics while training, so with capacity > 1 the "
-                "memory's older batches hold observations normalised with other statistics than the newest one's, "
-                "which biases the importance weights across the memory. Freeze the statistics after a warm-up "
-                "(env.training = False) or use capacity=1.",
-                stacklevel=3,
-            )
-        return total_timesteps, callback
+    def _batches_in_memory(self) -> int:
+        return self.capacity
 
     def _check_hyperparameters(self) -> None:
         super()._check_hyperparameters()

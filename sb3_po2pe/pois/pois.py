@@ -18,7 +18,6 @@ SelfPOIS = TypeVar("SelfPOIS", bound="POIS")
 
 #: The hyper-parameters :func:`check_hyperparameters` checks, as POIS attributes.
 HYPERPARAMETERS = (
-    "n_episodes",
     "delta",
     "max_offline_iterations",
     "bound",
@@ -26,7 +25,6 @@ HYPERPARAMETERS = (
     "max_line_search_iterations",
     "gradient_tolerance",
     "bound_tolerance",
-    "gamma",
 )
 
 
@@ -97,7 +95,6 @@ class POIS(EpisodicAlgorithm):
     ):
         # Bad input fails here, before the environment is built.
         check_hyperparameters(
-            n_episodes=n_episodes,
             delta=delta,
             max_offline_iterations=max_offline_iterations,
             bound=bound,
@@ -105,7 +102,6 @@ class POIS(EpisodicAlgorithm):
             max_line_search_iterations=max_line_search_iterations,
             gradient_tolerance=gradient_tolerance,
             bound_tolerance=bound_tolerance,
-            gamma=gamma,
         )
         super().__init__(
             policy,
@@ -193,8 +189,11 @@ class POIS(EpisodicAlgorithm):
 
 
 def check_hyperparameters(**values: Any) -> None:
-    """Raise a ``ValueError`` naming the first bad POIS hyper-parameter and what it accepts."""
-    check_integer("n_episodes", values["n_episodes"], 1)
+    """
+    Raise a ``ValueError`` naming the first bad POIS hyper-parameter and what it accepts (those of the base class,
+    ``n_episodes``, ``gamma``, ``max_episode_length``, ``policy_kwargs``, are checked by
+    :func:`~sb3_po2pe.common.episodic_algorithm.check_episodic_hyperparameters`).
+    """
     if not 0.0 < check_real("delta", values["delta"]) < 1.0:
         raise ValueError(f"delta must lie in the open interval (0, 1), got {values['delta']!r}")
     check_integer("max_offline_iterations", values["max_offline_iterations"], 1)
@@ -204,8 +203,6 @@ def check_hyperparameters(**values: Any) -> None:
     for name in ("gradient_tolerance", "bound_tolerance"):
         if not (check_real(name, values[name]) >= 0.0 and math.isfinite(values[name])):
             raise ValueError(f"{name} must be a finite number >= 0, got {values[name]!r}")
-    if not 0.0 < check_real("gamma", values["gamma"]) <= 1.0:
-        raise ValueError(f"gamma must lie in (0, 1], got {values['gamma']!r}")
 
 
 __all__ = ["POIS", "check_hyperparameters"]
