@@ -4,7 +4,6 @@ whose iterations are batches of exactly ``n_episodes`` complete episodes collect
 """
 
 import inspect
-import math
 import warnings
 from typing import Any, ClassVar, TypeVar, Union
 
@@ -12,29 +11,25 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.env_util import is_wrapped
-from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
-from stable_baselines3.common.vec_env.patch_gym import _patch_env
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
+from sb3_po2pe.common.episode_collection import DEFAULT_MAX_EPISODE_LENGTH, EpisodeCollection
 from sb3_po2pe.common.importance_sampling import gaussian_kl
 from sb3_po2pe.common.memory import Batch, BatchLayout, BatchMemory, EpisodeCollector, memory_mismatches
 from sb3_po2pe.common.policies import GaussianPolicy, LinearPolicy, MlpPolicy, check_policy_kwargs, float64_copy
 from sb3_po2pe.common.validation import check_integer, check_real
-from sb3_po2pe.common.vec_env import ShallowInfoDummyVecEnv
 
 SelfEpisodicAlgorithm = TypeVar("SelfEpisodicAlgorithm", bound="EpisodicAlgorithm")
 
 _NOISE_BLOCK = 256
-#: default longest episode (steps) before learn() stops, unless the environments' time limit is longer
-DEFAULT_MAX_EPISODE_LENGTH = 10_000
+__all__ = ["DEFAULT_MAX_EPISODE_LENGTH", "EpisodicAlgorithm", "check_episodic_hyperparameters"]
 
 
-class EpisodicAlgorithm(OnPolicyAlgorithm):
+class EpisodicAlgorithm(EpisodeCollection, OnPolicyAlgorithm):
     """
     Base class of the package's algorithms: each iteration collects exactly ``n_episodes`` complete episodes with
     the current Gaussian policy (:meth:`collect_rollouts`), then :meth:`train` updates the policy from them.
@@ -117,10 +112,8 @@ class EpisodicAlgorithm(OnPolicyAlgorithm):
             name = type(self).__name__
             raise ValueError(f"env: {name} needs a continuous action space (gymnasium.spaces.Box), got {self.action_space}")
         self.n_episodes = int(n_episodes)
-        self.max_episode_length = max_episode_length
+        self._init_episode_collection(max_episode_length)
         self._n_episodes_seen = 0
-        self._needs_reset = True  # the environments may be mid-episode: reset them before the next batch
-        self._episode_length_limit: int | None = None
         self._last_batch: Batch | None = None
         self._rng: np.random.Generator | None = None
         self._policy64: GaussianPolicy | None = None
@@ -175,26 +168,9 @@ class EpisodicAlgorithm(OnPolicyAlgorithm):
 
         :param seed: the seed (None: leave the generators as they are)
         """
-        super().set_random_seed(seed)
+        super().set_random_seed(seed)  # also resets the environments before the next batch
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-            self._needs_reset = True
-
-    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
-        """SB3's ``set_env``; the new environments are reset before the next batch in any case."""
-        super().set_env(env, force_reset)
-        self._needs_reset = True
-
-    @staticmethod
-    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
-        """SB3's wrapping (Monitor, then a single-env VecEnv), with infos copied shallowly, not deeply."""
-        if not isinstance(env, VecEnv):
-            env = _patch_env(env)
-            if not is_wrapped(env, Monitor) and monitor_wrapper:
-                env = Monitor(env)
-            wrapped = env
-            env = ShallowInfoDummyVecEnv([lambda: wrapped])
-        return OnPolicyAlgorithm._wrap_env(env, verbose, monitor_wrapper)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_last_batch", "_policy64", "_warned_no_step"]
@@ -267,26 +243,13 @@ class EpisodicAlgorithm(OnPolicyAlgorithm):
                 "(env.training = False) or use capacity=1.",
                 stacklevel=3,
             )
-        if reset_env:
-            self._needs_reset = False  # SB3 has just reset the environments
-        self._episode_length_limit = self._max_episode_length(self.env)
-        if self.rollout_buffer is None or self.rollout_buffer.n_envs != self.env.num_envs:
+        if self._setup_episode_collection(self.env, reset_env, self.rollout_buffer):
             self.rollout_buffer = EpisodeCollector(self.n_episodes, self.env.num_envs, self.gamma)
         return total_timesteps, callback
 
     def _batches_in_memory(self) -> int:
         """How many batches the optimisation weighs together (1: only the newest; PO²PE: its ``capacity``)."""
         return 1
-
-    def _max_episode_length(self, env: VecEnv) -> int:
-        """``max_episode_length``, or by default 10 000 steps or the environments' own time limit if longer."""
-        if self.max_episode_length is not None:
-            return int(self.max_episode_length)
-        try:
-            limits = [getattr(spec, "max_episode_steps", None) for spec in env.get_attr("spec")]
-        except Exception:  # pragma: no cover - VecEnvs that cannot report their specs
-            limits = []
-        return max([DEFAULT_MAX_EPISODE_LENGTH, *(int(limit) for limit in limits if limit is not None)])
 
     def collect_rollouts(  # type: ignore[override]
         self,
@@ -297,13 +260,9 @@ class EpisodicAlgorithm(OnPolicyAlgorithm):
     ) -> bool:
         """
         Collect exactly ``n_episodes`` complete episodes with the current policy, keep them as ``self._last_batch``
-        (with the policy's parameters) and pass them to :meth:`_on_batch`.
-
-        The environments are reset first unless every one of them has just started an episode: episodes begun
-        under older parameters, or left unfinished by an interrupted batch (an exception, a callback that stopped
-        the collection), never enter a batch. The sampled actions are stored flat and unclipped; what is sent to
-        the environment is clipped to the action bounds and shaped like the action space. A vector step costs
-        the same few array operations whatever the number of environments.
+        (with the policy's parameters) and pass them to :meth:`_on_batch`. The loop, its resets and checks are
+        :meth:`~sb3_po2pe.common.episode_collection.EpisodeCollection._collect_episodes`; the actions are the
+        policy's mean plus Gaussian noise drawn in blocks from the model's own generator.
 
         :param env: the training environment
         :param callback: called once per vectorised step
@@ -311,56 +270,22 @@ class EpisodicAlgorithm(OnPolicyAlgorithm):
         :param n_rollout_steps: unused (batches are counted in episodes)
         :return: False if a callback stopped the collection
         """
-        assert self._last_obs is not None, "No previous observation was provided"
         assert self._rng is not None and isinstance(self.action_space, spaces.Box)
-        self.policy.set_training_mode(False)
-        if self._needs_reset:
-            self._last_obs = env.reset()  # type: ignore[assignment]
-            self._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
-        self._needs_reset = True  # until the batch is complete: if it is cut short, the next one starts afresh
-        rollout_buffer.reset(self._episode_length_limit)
-
+        rng = self._rng
         mean_fn = self.policy.numpy_mean_fn()
         std = np.exp(self._behavioural_log_std())
-        low, high = self.action_space.low.reshape(-1), self.action_space.high.reshape(-1)
-        env_action_shape = (env.num_envs, *self.action_space.shape)
-        flat_actions = len(self.action_space.shape) == 1
         noise_shape = (_NOISE_BLOCK, env.num_envs, len(std))
-        noise = np.empty(noise_shape)
-        callback.on_rollout_start()
+        noise = [np.empty(noise_shape)]
 
-        n_steps = 0
-        dones = np.ones(env.num_envs, dtype=bool)
-        while not rollout_buffer.done:
-            if n_steps % _NOISE_BLOCK == 0:  # exploration noise drawn in blocks: one array op per step less
-                noise = std * self._rng.standard_normal(noise_shape)
-            actions = mean_fn(self._last_obs)  # type: ignore[arg-type]
-            actions += noise[n_steps % _NOISE_BLOCK]
-            clipped_actions = np.minimum(np.maximum(actions, low), high)
-            new_obs, rewards, dones, infos = env.step(
-                clipped_actions if flat_actions else clipped_actions.reshape(env_action_shape)
-            )
-            self.num_timesteps += env.num_envs
-            if not math.isfinite(rewards.sum() + new_obs.sum()):  # type: ignore[union-attr]
-                self._report_non_finite(env, new_obs, rewards, rollout_buffer)  # type: ignore[arg-type]
-            rollout_buffer.add(self._last_obs, actions, rewards, dones)  # type: ignore[arg-type]
+        def sample_actions(observations: np.ndarray, step: int) -> np.ndarray:
+            if step % _NOISE_BLOCK == 0:  # exploration noise drawn in blocks: one array op per step less
+                noise[0] = std * rng.standard_normal(noise_shape)
+            actions = mean_fn(observations)
+            actions += noise[0][step % _NOISE_BLOCK]
+            return actions
 
-            callback.update_locals(locals())
-            if not callback.on_step():
-                self._last_obs = new_obs  # type: ignore[assignment]
-                self._last_episode_starts = dones
-                return False
-            n_steps += 1
-            if np.count_nonzero(dones):
-                rollout_buffer.end_episodes(dones)
-                ended = np.flatnonzero(dones)
-                self._update_info_buffer([infos[i] for i in ended], dones[ended])  # only episode ends carry statistics
-            self._last_obs = new_obs  # type: ignore[assignment]
-            self._last_episode_starts = dones
-            if rollout_buffer.n_steps >= (rollout_buffer.deadline or math.inf):
-                self._report_endless_episode(env, rollout_buffer)
-        self._needs_reset = not dones.all()  # the environments mid-episode are reset before the next batch
-
+        if not self._collect_episodes(env, callback, rollout_buffer, sample_actions):
+            return False
         batch = rollout_buffer.batch(self._behavioural_parameters(), self._behavioural_log_std())
         self._last_batch = batch
         self._n_episodes_seen += batch.n_episodes
@@ -371,48 +296,6 @@ class EpisodicAlgorithm(OnPolicyAlgorithm):
 
     def _on_batch(self, batch: Batch) -> None:
         """Called with every complete batch, before :meth:`train`. Nothing by default."""
-
-    def _env_name(self, env: VecEnv, index: int) -> str:
-        try:
-            spec = env.get_attr("spec", [index])[0]
-            return spec.id if spec is not None else type(env.get_attr("unwrapped", [index])[0]).__name__
-        except Exception:  # pragma: no cover - exotic VecEnvs
-            return "?"
-
-    def _report_non_finite(self, env: VecEnv, new_obs: np.ndarray, rewards: np.ndarray, collector: EpisodeCollector) -> None:
-        bad_reward = np.flatnonzero(~np.isfinite(rewards))
-        bad_obs = np.flatnonzero(~np.isfinite(new_obs.reshape(len(new_obs), -1)).all(axis=1))
-        if not len(bad_reward) and not len(bad_obs):
-            return  # the quick check overflowed on large but finite values
-        idx = int(bad_reward[0]) if len(bad_reward) else int(bad_obs[0])
-        prefix = f"env: environment {self._env_name(env, idx)!r} (index {idx} of the VecEnv) returned "
-        step = collector.n_steps - int(collector.episode_start[idx]) + 1
-        suffix = f" at step {step} of its episode (total timesteps {self.num_timesteps})"
-        if not len(bad_reward):
-            raise ValueError(prefix + "an observation with NaN or inf" + suffix)
-        reward = float(rewards[idx])
-        if not (math.isinf(reward) and rewards.dtype == np.float32):
-            raise ValueError(prefix + f"a non-finite reward {reward!r}" + suffix)
-        raw = _monitor_last_reward(env, idx)
-        if raw is not None and math.isfinite(raw):
-            what = f"a reward of {raw!r}, beyond the float32 range (±3.4e38), which overflowed to {reward!r} in the VecEnv"
-        else:
-            what = (
-                f"a reward that is {reward!r} in the VecEnv's float32 rewards (an infinite reward, or a finite one beyond "
-                "the float32 range ±3.4e38 that overflowed when SB3's VecEnv stored it)"
-            )
-        raise ValueError(prefix + what + suffix + "; rescale the rewards")
-
-    def _report_endless_episode(self, env: VecEnv, collector: EpisodeCollector) -> None:
-        idx = collector.oldest
-        length = collector.n_steps - int(collector.episode_start[idx])
-        raise ValueError(
-            f"env: an episode of environment {self._env_name(env, idx)!r} (index {idx} of the VecEnv) has run {length} "
-            f"steps without ending (max_episode_length={self._episode_length_limit}). {type(self).__name__} learns from "
-            "complete episodes and never cuts one short: bound the episodes with a time limit "
-            "(gymnasium.wrappers.TimeLimit, or gym.make(..., max_episode_steps=...)), or raise max_episode_length "
-            "if they really are that long"
-        )
 
     def _record_optimisation_outcome(self, moved: bool, likely_cause: str | None) -> None:
         """
@@ -503,12 +386,3 @@ def check_episodic_hyperparameters(
     if max_episode_length is not None:
         check_integer("max_episode_length", max_episode_length, 1)
     check_policy_kwargs(policy_kwargs)
-
-
-def _monitor_last_reward(env: VecEnv, index: int) -> float | None:
-    """The last raw reward the ``Monitor`` of environment ``index`` recorded, if there is one."""
-    try:
-        rewards = env.get_attr("rewards", [index])[0]
-        return float(rewards[-1]) if isinstance(rewards, list) and rewards else None
-    except Exception:
-        return None
