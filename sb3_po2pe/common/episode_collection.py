@@ -22,7 +22,7 @@ from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.patch_gym import _patch_env
 
-from sb3_po2pe.common.memory import EpisodeCollector
+from sb3_po2pe.common.memory import Batch, EpisodeCollector
 from sb3_po2pe.common.vec_env import ShallowInfoDummyVecEnv
 
 #: default longest episode (steps) before learn() stops, unless the environments' time limit is longer
@@ -41,7 +41,8 @@ class EpisodeCollection:
     The algorithm calls :meth:`_init_episode_collection` in its constructor, :meth:`_setup_episode_collection` in
     ``_setup_learn`` and :meth:`_collect_episodes` in ``collect_rollouts``. The mixin keeps ``_needs_reset`` (the
     environments may be mid-episode: reset them before the next batch) up to date through ``set_random_seed`` and
-    ``set_env``, and wraps a plain environment in a :class:`~sb3_po2pe.common.vec_env.ShallowInfoDummyVecEnv`.
+    ``set_env``, wraps a plain environment in a :class:`~sb3_po2pe.common.vec_env.ShallowInfoDummyVecEnv`, and logs
+    the statistics of a batch (:meth:`_record_batch`, with the count ``_n_episodes_seen`` the algorithm keeps).
     """
 
     # provided by OnPolicyAlgorithm
@@ -50,6 +51,7 @@ class EpisodeCollection:
     _last_episode_starts: Any
     action_space: spaces.Space
     policy: Any
+    logger: Any
     _update_info_buffer: Callable[..., None]
 
     def _init_episode_collection(self, max_episode_length: int | None) -> None:
@@ -58,6 +60,7 @@ class EpisodeCollection:
             with a ``ValueError`` (None: see :meth:`_max_episode_length`)
         """
         self.max_episode_length = max_episode_length
+        self._n_episodes_seen = 0  # episodes that entered a batch, across learn() calls
         self._needs_reset = True  # the environments may be mid-episode: reset them before the next batch
         self._episode_length_limit: int | None = None
 
@@ -170,6 +173,13 @@ class EpisodeCollection:
                 self._report_endless_episode(env, collector)
         self._needs_reset = not dones.all()  # the environments mid-episode are reset before the next batch
         return True
+
+    def _record_batch(self, batch: Batch) -> None:
+        """Log the statistics of the batch just collected (the thesis plots ``rollout/batch_return_mean``)."""
+        self.logger.record("rollout/batch_return_mean", float(np.mean(batch.episode_rewards)))
+        self.logger.record("rollout/batch_return_std", float(np.std(batch.episode_rewards)))
+        self.logger.record("rollout/batch_len_mean", float(np.mean(batch.lengths)))
+        self.logger.record("time/episodes", self._n_episodes_seen)
 
     def _env_name(self, env: VecEnv, index: int) -> str:
         try:

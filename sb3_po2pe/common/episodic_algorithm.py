@@ -113,7 +113,6 @@ class EpisodicAlgorithm(EpisodeCollection, OnPolicyAlgorithm):
             raise ValueError(f"env: {name} needs a continuous action space (gymnasium.spaces.Box), got {self.action_space}")
         self.n_episodes = int(n_episodes)
         self._init_episode_collection(max_episode_length)
-        self._n_episodes_seen = 0
         self._last_batch: Batch | None = None
         self._rng: np.random.Generator | None = None
         self._policy64: GaussianPolicy | None = None
@@ -331,13 +330,6 @@ class EpisodicAlgorithm(EpisodeCollection, OnPolicyAlgorithm):
         found = memory_mismatches(memory, layout)
         if found:
             raise ValueError("path: the memory does not belong to this model: " + "; ".join(found))
-
-    def _record_batch(self, batch: Batch) -> None:
-        """Log the statistics of the batch just collected (the thesis plots ``rollout/batch_return_mean``)."""
-        self.logger.record("rollout/batch_return_mean", float(np.mean(batch.episode_rewards)))
-        self.logger.record("rollout/batch_return_std", float(np.std(batch.episode_rewards)))
-        self.logger.record("rollout/batch_len_mean", float(np.mean(batch.lengths)))
-        self.logger.record("time/episodes", self._n_episodes_seen)
 
     # -----------------------------------------------------------------------------------------------
     # Learning loop
