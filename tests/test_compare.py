@@ -157,7 +157,7 @@ def test_budgets_change_only_the_budget() -> None:
     thesis, _ = studies.expand(fig, "thesis", algos=["po2pe"])
     assert len(thesis) == 20 and thesis[0].max_iterations == 500 and thesis[0].n_timesteps == 25_000_000
     equal, _ = studies.expand(peers, "short", algos=["po2pe", "ars"])
-    assert {spec.task for spec in equal} == {"RllabCartPole-v0", "RllabSwimmer-v5"}
+    assert {spec.task for spec in equal} == set(studies.RLLAB_TASKS)  # the six tasks
     assert all(spec.n_timesteps == spec.equal_timesteps == 1_000_000 and spec.max_iterations is None for spec in equal)
     assert all("callback" not in spec.entry for spec in equal)
     smoke, _ = studies.expand(fig, "smoke", algos=["po2pe"])
@@ -180,7 +180,7 @@ def test_bad_input_is_refused_before_any_work(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="tasks"):
         studies.expand(studies.get("fig5.1"), "smoke", tasks=["NoSuchTask-v0"])
     with pytest.raises(ValueError, match="algorithm"):
-        studies.expand(studies.get("fig5.1"), "smoke", algos=["ppo"])
+        studies.expand(studies.get("fig5.1"), "smoke", algos=["no_such_algorithm"])
     with pytest.raises(ValueError, match="study"):
         studies.get("fig9.9")
     assert cli.main(["run", "grid", "--algos", "po2pe", "--budget", "smoke", "--out", str(tmp_path)]) == 2
@@ -228,7 +228,55 @@ def _po2pe_tasks() -> list[str]:
         return [key for key in yaml.safe_load(file_handler) if key != "default"]
 
 
-@pytest.mark.parametrize("filename", ["trpo_modern.yml", "ars.yml"])
+def test_the_thesis_figures_use_the_episodic_trpo() -> None:
+    for name in ("fig5.1", "fig5.2", "fig5.3", "fig5.4", "fig5.7"):
+        assert studies.get(name).algorithms == ("po2pe", "pois", "trpo_episodes")
+    specs, unavailable = studies.expand(studies.get("fig5.1"), "short", algos=["trpo_episodes", "trpo"])
+    assert not unavailable
+    episodic = [spec for spec in specs if spec.algorithm == "trpo_episodes"]
+    assert len(episodic) == 5 and all(spec.zoo_algo == "trpo_episodes" for spec in episodic)
+    entry = episodic[0].entry
+    assert (episodic[0].max_iterations, entry["n_episodes"], entry["target_kl"]) == (50, 100, 0.01)  # 10 % of Table B.1
+    assert (entry["gamma"], entry["gae_lambda"], entry["n_envs"]) == (1.0, 1.0, 1)
+    fixed = [spec for spec in specs if spec.algorithm == "trpo"]  # the fixed-step variant stays available
+    assert fixed and fixed[0].entry["n_steps"] == 50_000
+    small, _ = studies.expand(studies.get("fig5.7"), "short", algos=["trpo_episodes"], seeds=[0])
+    by_setting = {spec.setting: spec for spec in small}
+    assert sorted(by_setting) == ["n=11, J=1", "n=50, J=1"]  # J = 2, 10 are PO²PE's only
+    assert by_setting["n=50, J=1"].conf_name == "trpo_episodes_cartpole_n50.yml"
+    assert (by_setting["n=50, J=1"].entry["n_episodes"], by_setting["n=50, J=1"].max_iterations) == (50, 100)
+    assert (by_setting["n=11, J=1"].entry["n_episodes"], by_setting["n=11, J=1"].entry["target_kl"]) == (11, 0.001)
+    assert by_setting["n=11, J=1"].max_iterations == 500
+    smoke, _ = studies.expand(studies.get("fig5.1"), "smoke", algos=["trpo_episodes"])
+    assert smoke[0].entry["n_episodes"] == 5 and smoke[0].max_iterations == 2
+
+
+def _zoo_ppo_entries() -> dict:
+    import rl_zoo3
+
+    with open(Path(rl_zoo3.__file__).parent / "hyperparams" / "ppo.yml") as file_handler:
+        return yaml.safe_load(file_handler)
+
+
+def test_ppo_file_is_the_zoos_tuned_entries_with_the_stated_departures() -> None:
+    zoo = _zoo_ppo_entries()
+    text = (ZOO_DIR / "ppo.yml").read_text()
+    with open(ZOO_DIR / "ppo.yml") as file_handler:
+        entries = yaml.safe_load(file_handler)
+    checked = ("gamma", "learning_rate", "ent_coef", "clip_range", "n_epochs", "gae_lambda", "max_grad_norm", "vf_coef")
+    for task, entry in entries.items():
+        comment = " ".join(line for line in text.split(f"\n{task}:")[0].splitlines()[-4:] if line.startswith("#"))
+        source = comment.split("zoo: ")[1].split(" ")[0]  # the zoo's key named in the comment
+        original = zoo[source]
+        assert {k: entry[k] for k in checked if k in original} == {k: original[k] for k in checked if k in original}
+        assert not set(checked) - set(original) & set(entry), f"{task}: a value the zoo's {source} does not set"
+        zoo_envs = int(original.get("n_envs", 1))
+        assert entry["n_steps"] == original["n_steps"] * zoo_envs and entry["n_envs"] == 1
+        assert entry["batch_size"] == min(original["batch_size"], entry["n_steps"])
+        assert "use_sde" not in entry and "normalize" not in entry
+
+
+@pytest.mark.parametrize("filename", ["trpo_modern.yml", "ars.yml", "ppo.yml"])
 def test_modern_peers_files_hold_the_issue_settings(filename: str) -> None:
     with open(ZOO_DIR / filename) as file_handler:
         entries = yaml.safe_load(file_handler)
@@ -238,7 +286,13 @@ def test_modern_peers_files_hold_the_issue_settings(filename: str) -> None:
     for task, entry in entries.items():
         assert entry.get("env_kwargs") == po2pe[task].get("env_kwargs")
         assert entry["n_envs"] == 1 and "normalize" not in entry
-        if filename == "trpo_modern.yml":
+        if filename == "ppo.yml":
+            assert entry["policy"] == "sb3_po2pe.zoo.policies.LinearActorCriticPolicy"
+            kwargs = eval(entry["policy_kwargs"])
+            assert kwargs["log_std_init"] == eval(po2pe[task]["policy_kwargs"])["log_std_init"]
+            assert kwargs["net_arch"] == {"pi": [], "vf": [64, 64]}
+            assert entry["batch_size"] <= entry["n_steps"]
+        elif filename == "trpo_modern.yml":
             assert entry["policy"] == "sb3_po2pe.zoo.policies.LinearActorCriticPolicy"
             kwargs = eval(entry["policy_kwargs"])
             assert kwargs["log_std_init"] == eval(po2pe[task]["policy_kwargs"])["log_std_init"]
@@ -272,6 +326,38 @@ def test_original_run_names(name: str, expected: tuple) -> None:
     meta = original_logs.parse_name(name)
     assert meta is not None
     assert (meta["algorithm"], meta["task"], meta["setting"], meta["seed"]) == expected
+
+
+def test_original_trpo_logs_are_overlaid_on_either_trpo(tmp_path: Path) -> None:
+    logs = tmp_path / "checkpoints.csv"
+    rows = [("trpo", 0, 1, 73.9), ("trpo", 3, 1, 77.8), ("po2pe", 0, 1, 80.0)]
+    pd.DataFrame(
+        {
+            "task": "RllabCartPole-v0",
+            "algorithm": [r[0] for r in rows],
+            "seed": [r[1] for r in rows],
+            "iteration": [r[2] for r in rows],
+            "episodes": 100,
+            "timesteps": 900,
+            "batch_return_mean": [r[3] for r in rows],
+            "source_path": "x.csv",
+        }
+    ).to_csv(logs, index=False)
+    for algorithms_of_study in (["po2pe", "trpo_episodes"], ["po2pe", "trpo", "trpo_episodes"], ["pois"]):
+        out = tmp_path / "_".join(algorithms_of_study)
+        out.mkdir()
+        record = {"study": "fig5.1", "algorithms": algorithms_of_study, "tasks": ["RllabCartPole-v0"], "settings": ["zoo"]}
+        (out / "study.json").write_text(json.dumps(record))
+        overlay = original_logs.for_study(out, logs)
+        if algorithms_of_study == ["pois"]:
+            assert overlay is None or not len(overlay)
+            continue
+        assert overlay is not None
+        trpo_columns = [name for name in algorithms_of_study if name.startswith("trpo")]
+        for name in trpo_columns:  # the original TRPO's two seeds under each TRPO column of the study
+            assert sorted(overlay.loc[overlay["algorithm"] == name, "seed"]) == [0, 3]
+        assert overlay.loc[overlay["algorithm"] == "po2pe", "batch_return_mean"].tolist() == [80.0]
+        assert set(overlay["algorithm"]) == {"po2pe", *trpo_columns} and set(overlay["source"]) == {"original"}
 
 
 def test_original_logs_from_a_checkout(tmp_path: Path) -> None:
@@ -435,7 +521,7 @@ def test_smoke_study_end_to_end_through_ray(local_ray: object, tmp_path: Path, c
     assert cli.main(["run", "peers", "--budget", "smoke", "--out", str(out), "--poll", "5"]) == 0
     finished = results.finished_runs(out)
     assert sorted(finished) == sorted(
-        f"{a}__RllabCartPole-v0__zoo__seed{s}" for a in ("po2pe", "po2pe_fast", "trpo_modern", "ars") for s in (0, 3)
+        f"{a}__RllabCartPole-v0__zoo__seed{s}" for a in ("po2pe", "po2pe_fast", "trpo_modern", "ars", "ppo") for s in (0, 3)
     )
     iterations = pd.read_csv(out / "iterations.csv")
     assert list(iterations.columns) == results.ITERATION_COLUMNS
@@ -450,25 +536,25 @@ def test_smoke_study_end_to_end_through_ray(local_ray: object, tmp_path: Path, c
     record = json.loads((out / "study.json").read_text())
     assert record["unavailable"] == []
     progress = capsys.readouterr().err
-    assert "8/8 done" in progress and "ETA" in progress
+    assert "10/10 done" in progress and "ETA" in progress
 
     # resuming: nothing is redone
     stamps = {run_id: (results.run_folder(out, run_id) / "info.json").stat().st_mtime_ns for run_id in finished}
     assert cli.main(["run", "peers", "--budget", "smoke", "--out", str(out)]) == 0
-    assert "8 runs already finished" in capsys.readouterr().err
+    assert "10 runs already finished" in capsys.readouterr().err
     assert stamps == {run_id: (results.run_folder(out, run_id) / "info.json").stat().st_mtime_ns for run_id in finished}
     # an interrupted study (a run missing) restarts where it stopped
     lost = "ars__RllabCartPole-v0__zoo__seed3"
     os.replace(results.run_folder(out, lost), tmp_path / "lost")
     assert cli.main(["run", "peers", "--budget", "smoke", "--out", str(out)]) == 0
-    assert "7 runs already finished" in capsys.readouterr().err
+    assert "9 runs already finished" in capsys.readouterr().err
     assert sorted(results.finished_runs(out)) == sorted(finished)
     # another budget into the same folder is refused
     assert cli.main(["run", "peers", "--budget", "short", "--out", str(out)]) == 2
 
     assert cli.main(["report", str(out)]) == 0
     assert (out / "report" / "peers_RllabCartPole-v0.png").is_file()
-    assert len(pd.read_csv(out / "report" / "final_return.csv")) == 4
+    assert len(pd.read_csv(out / "report" / "final_return.csv")) == 5
     text = (out / "report" / "summary.md").read_text()
     assert "other settings" not in text and "outside the grid" not in text
     # a run whose settings changed since, and one outside the last command's grid, are said to be in the tables
@@ -480,6 +566,37 @@ def test_smoke_study_end_to_end_through_ray(local_ray: object, tmp_path: Path, c
     text = (out / "report" / "summary.md").read_text()
     assert "1 runs were made with other settings** than the study's at its last `run` (zoo file or budget" in text
     assert lost in text and "1 runs of the folder are outside the grid" in text
+
+
+def test_new_algorithms_run_on_every_task_at_the_smoke_budget(local_ray: object, tmp_path: Path) -> None:
+    """ppo on the six tasks of peers, trpo_episodes on the six tasks (a grid of its own entries) and fig5.7's settings."""
+    six = list(studies.RLLAB_TASKS)
+    commands = {
+        "peers": ["run", "peers", "--budget", "smoke", "--algos", "ppo", "--tasks", *six, "--seeds", "0"],
+        "grid": ["run", "grid", "--budget", "smoke", "--algos", "trpo_episodes", "--tasks", *six, "--seeds", "0"],
+        "fig5.7": ["run", "fig5.7", "--budget", "smoke", "--algos", "trpo_episodes", "--seeds", "0"],
+    }
+    for name, arguments in commands.items():
+        out = tmp_path / name
+        assert cli.main([*arguments, "--out", str(out), "--poll", "30"]) == 0, name
+        iterations = pd.read_csv(out / "iterations.csv")
+        episodes = pd.read_csv(out / "episodes.csv.gz")
+        record = json.loads((out / "study.json").read_text())
+        assert record["unavailable"] == []
+        if name == "fig5.7":
+            assert sorted(results.finished_runs(out)) == sorted(
+                f"trpo_episodes__RllabCartPole-v0__n={n}_J=1__seed0" for n in (11, 50)
+            )
+            # two batches of 5 complete episodes each (the smoke batches), no episode beyond them
+            assert (episodes.groupby("setting").size() == 10).all() and (iterations.groupby("setting").size() == 2).all()
+            continue
+        algorithm = "ppo" if name == "peers" else "trpo_episodes"
+        assert sorted(results.finished_runs(out)) == sorted(f"{algorithm}__{task}__zoo__seed0" for task in six)
+        assert set(iterations["task"]) == set(six) and episodes["return"].notna().all()
+        assert (episodes["length"] <= 500).all()
+        if algorithm == "trpo_episodes":  # every iteration is a batch of exactly 5 complete episodes
+            per_run = episodes.groupby("task").size() / iterations.groupby("task").size()
+            assert (per_run == 5).all(), per_run
 
 
 def test_failed_and_killed_runs_are_reported_and_retried(local_ray: object, tmp_path: Path) -> None:

@@ -25,9 +25,17 @@ pytest.importorskip("optuna")
 
 import sb3_po2pe  # noqa: F401  (registers the package's tasks)
 from sb3_po2pe import PO2PE, POIS
+from sb3_po2pe.episodic_trpo import EpisodicTRPO
 from sb3_po2pe.zoo import cli, conf_file, hyperparams_dir, is_registered, register
 from sb3_po2pe.zoo.callbacks import StopTrainingOnMaxIterations
-from sb3_po2pe.zoo.hyperparams_opt import convert_po2pe_params, convert_pois_params, sample_po2pe_params, sample_pois_params
+from sb3_po2pe.zoo.hyperparams_opt import (
+    convert_po2pe_params,
+    convert_pois_params,
+    convert_trpo_episodes_params,
+    sample_po2pe_params,
+    sample_pois_params,
+    sample_trpo_episodes_params,
+)
 from sb3_po2pe.zoo.paths import ENV_VAR
 from sb3_po2pe.zoo.policies import LinearActorCriticPolicy
 
@@ -39,7 +47,7 @@ DEFAULT_ENV = "Pendulum-v1"
 PLAIN_ENV = "InvertedDoublePendulum-v5"
 TIMEOUT = 300
 #: the package's algorithms, whose batches are complete episodes
-EPISODIC = ("po2pe", "pois")
+EPISODIC = ("po2pe", "pois", "trpo_episodes")
 
 
 def _entries() -> list[tuple[str, str]]:
@@ -64,6 +72,8 @@ def _load(filename: str) -> dict[str, Any]:
 
 
 def _algo(filename: str) -> str:
+    if filename.startswith("trpo_episodes"):
+        return "trpo_episodes"
     return filename.split("_")[0].removesuffix(".yml")
 
 
@@ -226,6 +236,21 @@ TRPO_TABLES = {
     ("trpo_cartpole_n50.yml", "RllabCartPole-v0"): ("B.7", 1000, 50, 0.001, -1.0),
     ("trpo_cartpole_n11.yml", "RllabCartPole-v0"): ("B.8", 5000, 11, 0.001, -1.0),
 }
+# (file, key): (table, iterations, n, Max KL, log-std) of the episodic TRPO (sb3_po2pe.episodic_trpo.EpisodicTRPO)
+TRPO_EPISODES_TABLES = {
+    ("trpo_episodes.yml", "RllabCartPole-v0"): ("B.1", 500, 100, 0.01, -1.0),
+    ("trpo_episodes.yml", "RllabInvertedDoublePendulum-v5"): ("B.2", 500, 100, 0.001, -1.0),
+    ("trpo_episodes.yml", "InvertedDoublePendulum-v5"): ("B.2", 500, 100, 0.001, -1.0),
+    ("trpo_episodes.yml", "RllabMountainCar-v0"): ("B.3", 500, 100, 0.01, -1.0),
+    ("trpo_episodes.yml", "RllabSwimmer-v5"): ("B.4", 500, 100, 0.01, -1.0),
+    ("trpo_episodes.yml", "Swimmer-v5"): ("B.4", 500, 100, 0.01, -1.0),
+    ("trpo_episodes.yml", "RllabHopper-v5"): ("not in the thesis", 500, 100, 0.01, -0.5),
+    ("trpo_episodes.yml", "Hopper-v5"): ("not in the thesis", 500, 100, 0.01, -0.5),
+    ("trpo_episodes.yml", "RllabHalfCheetah-v5"): ("not in the thesis", 500, 100, 0.01, -0.03),
+    ("trpo_episodes.yml", "HalfCheetah-v5"): ("not in the thesis", 500, 100, 0.01, -0.03),
+    ("trpo_episodes_cartpole_n50.yml", "RllabCartPole-v0"): ("B.7", 1000, 50, 0.001, -1.0),
+    ("trpo_episodes_cartpole_n11.yml", "RllabCartPole-v0"): ("B.8", 5000, 11, 0.001, -1.0),
+}
 # (file, key): (table, iterations, n, δ, log-std)
 POIS_TABLES = {
     ("pois.yml", "RllabCartPole-v0"): ("B.1", 500, 100, 0.4, -1.0),
@@ -256,10 +281,10 @@ def _comment_above(filename: str, key: str) -> str:
 
 
 def test_every_thesis_entry_is_checked() -> None:
-    tables = set(PO2PE_TABLES) | set(POIS_TABLES) | set(TRPO_TABLES)
+    tables = set(PO2PE_TABLES) | set(POIS_TABLES) | set(TRPO_TABLES) | set(TRPO_EPISODES_TABLES)
     checked_files = {name for name, _ in tables}
     # the modern peers (tests/test_compare.py) and the beyond-the-thesis configuration (tests/test_step_rules.py)
-    not_thesis = {"trpo_zoo_mlp.yml", "trpo_modern.yml", "ars.yml", "po2pe_fast.yml"}
+    not_thesis = {"trpo_zoo_mlp.yml", "trpo_modern.yml", "ars.yml", "ppo.yml", "po2pe_fast.yml"}
     assert checked_files == {path.name for path in ZOO_FILES} - not_thesis
     thesis_entries = {entry for entry in ENTRIES if entry[0] in checked_files and entry[1] != "default"}
     assert thesis_entries == tables
@@ -333,6 +358,25 @@ def test_trpo_entry_holds_its_table(entry: tuple[str, str]) -> None:
     assert (f"Table {table}" if table.startswith("B.") else "NOT from the thesis") in _comment_above(filename, key)
 
 
+@pytest.mark.parametrize("entry", sorted(TRPO_EPISODES_TABLES), ids=_entry_id)
+def test_trpo_episodes_entry_holds_its_table(entry: tuple[str, str]) -> None:
+    filename, key = entry
+    table, iterations, n_episodes, max_kl, log_std = TRPO_EPISODES_TABLES[entry]
+    values = _load(filename)[key]
+    assert values["policy"] == "sb3_po2pe.zoo.policies.LinearActorCriticPolicy"
+    assert eval(values["policy_kwargs"]) == {"log_std_init": log_std, "net_arch": {"pi": [], "vf": [64, 64]}}
+    assert (values["n_episodes"], values["target_kl"], values["n_envs"]) == (n_episodes, max_kl, 1)
+    assert (values["gamma"], values["gae_lambda"], values["cg_max_steps"]) == (1.0, 1.0, 10)
+    assert _max_iterations(values) == iterations
+    assert float(values["n_timesteps"]) == iterations * n_episodes * HORIZON
+    # the fixed-step column of the same table (trpo.yml, trpo_cartpole_n*.yml): the same TRPO but for the batches
+    fixed_step = _load(filename.replace("trpo_episodes", "trpo"))[key]
+    same = ("policy", "policy_kwargs", "target_kl", "gamma", "gae_lambda", "cg_max_steps", "batch_size", "env_kwargs")
+    assert {k: values.get(k) for k in same} == {k: fixed_step.get(k) for k in same}
+    assert fixed_step["n_steps"] == n_episodes * HORIZON
+    assert (f"Table {table}" if table.startswith("B.") else "NOT from the thesis") in _comment_above(filename, key)
+
+
 def test_zoo_mlp_entries_are_the_zoos_v4_settings() -> None:
     import rl_zoo3
 
@@ -366,6 +410,8 @@ def test_register_mutates_the_zoo_tables_in_place() -> None:
     assert rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["pois"] is sample_pois_params
     assert rl_zoo3.exp_manager.HYPERPARAMS_CONVERTER["pois"] is convert_pois_params
     assert is_registered(("pois",)) and not is_registered(("nonsense",))
+    assert rl_zoo3.train.ALGOS["trpo_episodes"] is EpisodicTRPO
+    assert rl_zoo3.hyperparams_opt.HYPERPARAMS_SAMPLER["trpo_episodes"] is sample_trpo_episodes_params
     assert "trpo" in rl_zoo3.ALGOS  # the zoo's own algorithms stay
 
 
@@ -374,7 +420,8 @@ def test_hyperparams_dir(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Non
     assert hyperparams_dir() == ZOO_DIR
     assert conf_file("po2pe") == ZOO_DIR / "po2pe.yml"
     assert conf_file("po2pe_cartpole_n50.yml") == ZOO_DIR / "po2pe_cartpole_n50.yml"
-    assert conf_file("ppo") is None
+    assert conf_file("ppo") == ZOO_DIR / "ppo.yml"
+    assert conf_file("no_such_file") is None
     (tmp_path / "po2pe.yml").write_text("default: {}\n")
     monkeypatch.setenv(ENV_VAR, str(tmp_path))
     assert hyperparams_dir() == tmp_path
@@ -450,6 +497,14 @@ def test_sampler_and_converter() -> None:
         assert 0.05 <= params["delta"] < 1.0
         assert params == convert_pois_params(trial.params)
         POIS("LinearPolicy", env, **params)
+        study.tell(trial, 0.0)
+    for _ in range(5):
+        trial = study.ask()
+        params = sample_trpo_episodes_params(trial, n_actions=1, n_envs=1, additional_args={})
+        assert set(params) == {"target_kl", "n_episodes", "gae_lambda", "policy_kwargs"}
+        assert 1e-3 <= params["target_kl"] <= 0.1
+        assert params == convert_trpo_episodes_params(trial.params)
+        EpisodicTRPO("LinearActorCriticPolicy", env, **params)
         study.tell(trial, 0.0)
 
 

@@ -65,8 +65,9 @@ ALGORITHMS: dict[str, Algorithm] = {
             "trpo",
             "trpo.yml",
             "sb3_contrib:TRPO",
-            "TRPO (thesis)",
-            "sb3-contrib TRPO, the thesis's column: batches of n x 500 steps, gamma = lambda = 1, fixed-std linear actor",
+            "TRPO (n x 500 steps)",
+            "sb3-contrib TRPO with the thesis's tables but fixed rollouts of n x 500 steps, gamma = lambda = 1, fixed-std "
+            "linear actor (the thesis's batches only when every episode lasts the horizon; see trpo_episodes)",
             {"n_steps": 500, "batch_size": 100},
         ),
         Algorithm(
@@ -94,6 +95,26 @@ ALGORITHMS: dict[str, Algorithm] = {
             "PO²PE (fast)",
             "PO²PE with the settings of zoo_hyperparams/po2pe_fast.yml (beyond the thesis)",
             {"n_episodes": 5},
+        ),
+        Algorithm(
+            "trpo_episodes",
+            "trpo_episodes",
+            "trpo_episodes.yml",
+            "sb3_po2pe.episodic_trpo:EpisodicTRPO",
+            "TRPO (thesis)",
+            "sb3-contrib TRPO on batches of n complete episodes (EpisodicTRPO), the thesis's TRPO column: gamma = lambda "
+            "= 1, fixed-std linear actor, the tables' Max KL",
+            {"n_episodes": 5},
+        ),
+        Algorithm(
+            "ppo",
+            "ppo",
+            "ppo.yml",
+            "stable_baselines3:PPO",
+            "PPO",
+            "SB3 PPO, the RL Zoo's tuned entry of the nearest task, fixed-std linear actor, MLP critic [64, 64], no "
+            "normalisation",
+            {"n_steps": 256, "batch_size": 64},
         ),
     )
 }
@@ -154,8 +175,8 @@ def conf_path(name: str, conf_name: str | None = None) -> Path:
 
 def register_with_zoo(zoo_algo: str) -> None:
     """
-    Make the zoo know ``zoo_algo``: the package's algorithms (PO²PE, POIS) through :func:`sb3_po2pe.zoo.register`,
-    the others are the zoo's own.
+    Make the zoo know ``zoo_algo``: the package's algorithms (PO²PE, POIS, EpisodicTRPO as ``trpo_episodes``) through
+    :func:`sb3_po2pe.zoo.register`, the others are the zoo's own.
 
     :param zoo_algo: the zoo's algorithm name
     :raises ValueError: when the zoo does not know the name even then

@@ -20,7 +20,9 @@ Run names, mapped to our algorithm, task and setting::
     trpo/RLLAB.CARTPOLE_maxkl=0.01_seed=0_<time>.csv                 trpo, ""
 
 The setting is ``""`` for the runs of the thesis's tables (Appendix B); a δ (or Max KL) other than the table's is
-added to it (``"delta=0.9"``), so such runs are never overlaid as the table's. The log-std in the names is not part
+added to it (``"delta=0.9"``), so such runs are never overlaid as the table's. The original TRPO is overlaid on both of
+our TRPO columns (:data:`OVERLAID_ON`): ``trpo_episodes`` (n complete episodes a batch, as the original) and the
+fixed-step ``trpo``. The log-std in the names is not part
 of the setting (the Swimmer runs used −0.6 where Table B.4 says −1; see ``docs/reproduction.md``).
 Rows are tagged ``source = original``; nothing from the authors' repository is stored in ours.
 """
@@ -66,6 +68,8 @@ TABLE_STEP: dict[tuple[str, str, int], float] = {
     ("RllabHalfCheetah-v5", "po2pe", 100): 0.7,
     ("RllabHalfCheetah-v5", "pois", 100): 0.99,
 }
+#: original algorithm -> the algorithms of ours its logs are overlaid on (the others: the same name)
+OVERLAID_ON: dict[str, tuple[str, ...]] = {"trpo": ("trpo", "trpo_episodes")}
 _NAME = re.compile(
     r"^(?:\[(?P<tags>[^\]]*)\])?RLLAB\.(?P<env>[A-Z_\-]+)_(?P<params>(?:[a-z_]+=[^_]+_)*)seed=(?P<seed>\d+)_[\d.]+\.csv$"
 )
@@ -163,6 +167,23 @@ def load(path: Path) -> pd.DataFrame:
     raise ValueError(f"original logs: {path} is neither a csv file nor a folder")
 
 
+def as_our_algorithms(logs: pd.DataFrame, algorithms: list[str] | tuple[str, ...]) -> pd.DataFrame:
+    """
+    The original logs' rows under the names of our algorithms they are compared with (:data:`OVERLAID_ON`): the
+    original TRPO's rows once for every TRPO column of ours among ``algorithms``.
+
+    :param logs: rows of :func:`load`
+    :param algorithms: our algorithms (a study's)
+    :return: the rows of the original algorithms that match one of ``algorithms``, renamed
+    """
+    frames = []
+    for original, rows in logs.groupby("algorithm", sort=False):
+        for ours in OVERLAID_ON.get(str(original), (str(original),)):
+            if ours in algorithms:
+                frames.append(rows.assign(algorithm=ours))
+    return pd.concat(frames, ignore_index=True) if frames else logs.iloc[:0]
+
+
 def default_path() -> Path | None:
     """:return: the first of :data:`DEFAULT_PATHS` that exists, None if none does"""
     for candidate in DEFAULT_PATHS:
@@ -189,7 +210,7 @@ def for_study(out: Path, path: Path | None = None) -> pd.DataFrame | None:
     record = json.loads((Path(out) / "study.json").read_text())
     if record.get("x_axis") == "timesteps":  # the logs hold batch means per iteration: the thesis's figures only
         return None
-    logs = load(path)
+    logs = as_our_algorithms(load(path), record["algorithms"])
     study = studies.STUDIES.get(record["study"])
     settings = study.settings if study is not None else (studies.DEFAULT_SETTING,)
     frames = []

@@ -6,7 +6,7 @@ Budgets:
 
 - ``thesis``: the zoo files' own budget (the tables' iteration counts), the thesis's seeds;
 - ``short``: fits a 2-core machine in well under an hour (the first 10 % of the thesis's iterations, at most
-  1M environment steps a run, 5 seeds; ``peers``: 1M environment steps, 5 seeds, Cartpole and Swimmer);
+  1M environment steps a run, 5 seeds; ``peers``: 1M environment steps, 5 seeds, the six tasks);
 - ``smoke``: seconds a run (2 iterations of small batches), for the tests.
 """
 
@@ -156,7 +156,7 @@ def _figure(name: str, figure: str, title: str, algos: tuple[str, ...], task: st
 
 
 def _batch_setting(n: int, inner: int) -> Setting:
-    confs = {algo: f"{algo}_cartpole_n{n}.yml" for algo in ("po2pe", "pois", "trpo")}
+    confs = {algo: f"{algo}_cartpole_n{n}.yml" for algo in ("po2pe", "pois", "trpo", "trpo_episodes")}
     return Setting(
         f"n={n}, J={inner}",
         conf=confs,
@@ -167,7 +167,9 @@ def _batch_setting(n: int, inner: int) -> Setting:
     )
 
 
-THESIS = ("po2pe", "pois", "trpo")
+#: the algorithms of the thesis's figures; its TRPO column is ``trpo_episodes`` (n complete episodes an update, as the
+#: thesis ran it); the fixed-step ``trpo`` can be added with ``--algos`` (docs/compare.md)
+THESIS = ("po2pe", "pois", "trpo_episodes")
 STUDIES: dict[str, Study] = {
     study.name: study
     for study in (
@@ -224,13 +226,13 @@ STUDIES: dict[str, Study] = {
         Study(
             "peers",
             "PO²PE against the modern peers at equal environment steps",
-            ("po2pe", "po2pe_fast", "ars", "trpo_modern"),
+            ("po2pe", "po2pe_fast", "ars", "trpo_modern", "ppo"),
             RLLAB_TASKS,
             THESIS_SEEDS[:10],
             x_axis="timesteps",
             budgets={
                 "smoke": Budget("smoke", equal_timesteps=2000, n_seeds=2, tasks=("RllabCartPole-v0",), smoke=True),
-                "short": Budget("short", equal_timesteps=1_000_000, n_seeds=5, tasks=("RllabCartPole-v0", "RllabSwimmer-v5")),
+                "short": Budget("short", equal_timesteps=1_000_000, n_seeds=5),
                 "thesis": Budget("thesis", equal_timesteps=5_000_000),
             },
         ),

@@ -1,4 +1,4 @@
-"""Optuna samplers and converters of PO²PE and POIS hyper-parameters for the RL Zoo's ``-optimize``."""
+"""Optuna samplers and converters of PO²PE, POIS and EpisodicTRPO hyper-parameters for the RL Zoo's ``-optimize``."""
 
 from typing import TYPE_CHECKING, Any
 
@@ -21,11 +21,16 @@ DIRECTION_CHOICES = ("gradient", "natural")
 POIS_ONE_MINUS_DELTA_RANGE = (1e-2, 0.95)  # δ in [0.05, 0.99] (POIS column of the thesis tables: 0.1 ... 0.99)
 POIS_MAX_OFFLINE_ITERATIONS_CHOICES = (5, 10, 20)  # thesis: 10
 
+#: Search space of :func:`sample_trpo_episodes_params` (with LOG_STD_INIT_RANGE and N_EPISODES_CHOICES).
+TARGET_KL_RANGE = (1e-3, 0.1)  # log-uniform (thesis "Max KL": 0.001 and 0.01)
+GAE_LAMBDA_CHOICES = (0.9, 0.95, 0.98, 1.0)  # thesis: 1
+
 
 def convert_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """
-    Turn the values an Optuna trial sampled (``trial.params``) into keyword arguments of the algorithm (PO2PE or
-    POIS: :func:`convert_po2pe_params` and :func:`convert_pois_params` are this function).
+    Turn the values an Optuna trial sampled (``trial.params``) into keyword arguments of the algorithm (PO2PE, POIS or
+    EpisodicTRPO: :func:`convert_po2pe_params`, :func:`convert_pois_params` and :func:`convert_trpo_episodes_params`
+    are this function).
 
     Used by the samplers and by the zoo when it loads a trial (``--storage``, ``--study-name``, ``--trial-id``).
     ``one_minus_delta`` becomes ``delta``; ``log_std_init`` goes into ``policy_kwargs``; every other key is passed
@@ -44,6 +49,7 @@ def convert_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
 
 convert_po2pe_params = convert_params
 convert_pois_params = convert_params
+convert_trpo_episodes_params = convert_params
 
 
 def sample_po2pe_params(trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
@@ -113,4 +119,27 @@ def sample_pois_params(trial: "optuna.Trial", n_actions: int, n_envs: int, addit
             "log_std_init": log_std_init,
             "max_offline_iterations": max_offline_iterations,
         }
+    )
+
+
+def sample_trpo_episodes_params(
+    trial: "optuna.Trial", n_actions: int, n_envs: int, additional_args: dict[str, Any]
+) -> dict[str, Any]:
+    """
+    Sample EpisodicTRPO hyper-parameters: the trust region ``target_kl`` (log-uniform), the number of episodes per
+    batch n, GAE's λ and the log-std of the (fixed-std) policy. The sampled ``policy_kwargs`` replace the ones of the
+    yml file during the search (``LinearActorCriticPolicy``'s defaults, linear actor and MLP critic [64, 64], hold).
+
+    :param trial: the Optuna trial
+    :param n_actions: dimension of the action space (unused)
+    :param n_envs: number of environments (unused)
+    :param additional_args: extra information from the zoo (unused)
+    :return: EpisodicTRPO keyword arguments
+    """
+    target_kl = trial.suggest_float("target_kl", *TARGET_KL_RANGE, log=True)
+    n_episodes = trial.suggest_categorical("n_episodes", list(N_EPISODES_CHOICES))
+    gae_lambda = trial.suggest_categorical("gae_lambda", list(GAE_LAMBDA_CHOICES))
+    log_std_init = trial.suggest_float("log_std_init", *LOG_STD_INIT_RANGE)
+    return convert_trpo_episodes_params(
+        {"target_kl": target_kl, "n_episodes": n_episodes, "gae_lambda": gae_lambda, "log_std_init": log_std_init}
     )

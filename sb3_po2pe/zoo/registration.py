@@ -5,8 +5,9 @@ from typing import Any
 
 #: The name of PO²PE in the zoo (``--algo po2pe``, ``logs/po2pe/``).
 ALGO_NAME = "po2pe"
-#: The names of all the package's algorithms in the zoo (``--algo po2pe``, ``--algo pois``).
-ALGO_NAMES = ("po2pe", "pois")
+#: The names of all the package's algorithms in the zoo (``--algo po2pe``, ``--algo pois``, ``--algo trpo_episodes``:
+#: sb3-contrib's TRPO on batches of n complete episodes, :class:`~sb3_po2pe.episodic_trpo.EpisodicTRPO`).
+ALGO_NAMES = ("po2pe", "pois", "trpo_episodes")
 
 # zoo modules that bind the shared tables by name at import time
 _ALGO_TABLE_MODULES = ("rl_zoo3.utils", "rl_zoo3", "rl_zoo3.exp_manager", "rl_zoo3.train", "rl_zoo3.enjoy")
@@ -16,6 +17,7 @@ _HYPERPARAMS_TABLE_MODULES = ("rl_zoo3.hyperparams_opt", "rl_zoo3.exp_manager")
 def _entries() -> dict[str, dict[str, Any]]:
     """For every algorithm name: its class, Optuna sampler and converter, keyed by the zoo table they go into."""
     from sb3_po2pe import PO2PE, POIS
+    from sb3_po2pe.episodic_trpo import EpisodicTRPO
     from sb3_po2pe.zoo import hyperparams_opt as opt
 
     return {
@@ -28,6 +30,11 @@ def _entries() -> dict[str, dict[str, Any]]:
             "ALGOS": POIS,
             "HYPERPARAMS_SAMPLER": opt.sample_pois_params,
             "HYPERPARAMS_CONVERTER": opt.convert_pois_params,
+        },
+        "trpo_episodes": {
+            "ALGOS": EpisodicTRPO,
+            "HYPERPARAMS_SAMPLER": opt.sample_trpo_episodes_params,
+            "HYPERPARAMS_CONVERTER": opt.convert_trpo_episodes_params,
         },
     }
 
@@ -48,8 +55,8 @@ def _tables(modules: tuple[str, ...], attribute: str) -> list[dict[str, Any]]:
 
 def register() -> None:
     """
-    Register the package's algorithms (PO²PE, POIS) with the RL Zoo, in place, so that its ``train``, ``enjoy`` and
-    ``record_video`` accept ``--algo po2pe`` and ``--algo pois``.
+    Register the package's algorithms (PO²PE, POIS, EpisodicTRPO) with the RL Zoo, in place, so that its ``train``,
+    ``enjoy`` and ``record_video`` accept ``--algo po2pe``, ``--algo pois`` and ``--algo trpo_episodes``.
 
     The zoo has no plug-in hook: ``rl_zoo3.utils.ALGOS`` is a dict that ``rl_zoo3``, ``rl_zoo3.train``,
     ``rl_zoo3.exp_manager`` and ``rl_zoo3.enjoy`` import by name, and ``--algo`` takes its choices from
