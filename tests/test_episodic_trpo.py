@@ -281,3 +281,47 @@ def test_bad_input_is_refused_before_the_environment_is_built() -> None:
         EpisodicTRPO("MlpPolicy", "NoSuchEnv-v0", target_kl=0.0)
     with pytest.raises(ValueError, match="continuous"):
         EpisodicTRPO("MlpPolicy", "CartPole-v1")
+
+
+def test_the_padded_diagnostic_lays_episodes_out_as_the_original_did() -> None:
+    """benchmarks/trpo_original_check.py: every episode in a slot of `horizon` rows, its last row repeated, zeros."""
+    from benchmarks.trpo_original_check import padded_trpo_class
+
+    padded_class = padded_trpo_class()
+    padded_class.horizon = TIME_LIMIT
+    tagged = Tagged(3)
+    env = NativeVecEnv(tagged)
+    env.seed(0)
+    model = padded_class("LinearActorCriticPolicy", env, n_episodes=6, batch_size=16, policy_kwargs=POLICY_KWARGS, seed=0)
+    captured = []
+
+    class Capture(BaseCallback):
+        def _on_rollout_end(self) -> None:
+            batch = self.locals["batch"]
+            real = EpisodicTRPO._episodes_buffer(self.model, batch)  # the unpadded rows of the same batch
+            names = ("observations", "actions", "log_probs", "advantages", "returns", "rewards", "values", "episode_starts")
+            arrays = [
+                {name: getattr(buffer, name)[:, 0].copy() for name in names} for buffer in (real, self.model.rollout_buffer)
+            ]
+            captured.append((batch.lengths.copy(), *arrays))
+
+        def _on_step(self) -> bool:
+            return True
+
+    model.learn(100, callback=Capture())
+    lengths, real, padded = captured[0]
+    assert len(padded["observations"]) == 6 * TIME_LIMIT
+    starts = np.cumsum(lengths) - lengths
+    for episode, (start, length) in enumerate(zip(starts, lengths, strict=True)):
+        rows = slice(episode * TIME_LIMIT, episode * TIME_LIMIT + length)
+        pad = slice(episode * TIME_LIMIT + length, (episode + 1) * TIME_LIMIT)
+        for name in ("observations", "actions", "log_probs", "advantages", "returns", "rewards"):
+            assert np.array_equal(padded[name][rows], real[name][start : start + length])
+        last = start + length - 1
+        assert (padded["observations"][pad] == real["observations"][last]).all()
+        assert (padded["actions"][pad] == real["actions"][last]).all()
+        assert (padded["log_probs"][pad] == real["log_probs"][last]).all()
+        for name in ("advantages", "returns", "rewards", "values"):
+            assert (padded[name][pad] == 0).all()
+        assert padded["episode_starts"][episode * TIME_LIMIT] == 1 and padded["episode_starts"][rows][1:].sum() == 0
+    assert any(length < TIME_LIMIT for length in lengths)  # some episodes were padded
