@@ -38,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable
 from types import ModuleType
 from typing import Any
@@ -506,7 +507,9 @@ def mujoco_po2pe_learn(task: str, n_envs: int, threads: int, iterations: int, se
     held = 0
     start = time.perf_counter()
     for _ in range(iterations):
-        model.learn(1, reset_num_timesteps=False)
+        with warnings.catch_warnings():  # one batch at a time, on purpose
+            warnings.filterwarnings("ignore", message="total_timesteps", category=UserWarning)
+            model.learn(1, reset_num_timesteps=False)
         assert model.last_batch is not None
         held += int(model.last_batch.lengths.sum())
     seconds = time.perf_counter() - start

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
 import sb3_po2pe  # noqa: F401  (registers the tasks)
 from sb3_po2pe import PO2PE, make_vec_env
@@ -220,6 +220,29 @@ def test_po2pe_on_one_native_env_learns_exactly_as_on_the_single_env():
     np.testing.assert_array_equal(curves[0], curves[1])
     np.testing.assert_array_equal(single._behavioural_parameters(), vectorised._behavioural_parameters())
     assert single.num_timesteps == vectorised.num_timesteps
+
+
+def test_po2pe_on_several_native_envs_learns_exactly_as_on_a_dummy_vec_env_of_single_envs():
+    # several sub-environments: the native env gives PO2PE the batches a DummyVecEnv of gym.make envs gives (same
+    # seeds, the policy's noise drawn as one array in both), so any difference between n_envs = 1 and n_envs = N is
+    # the collection's (which episodes make a batch), not the native env's
+    task, kwargs = "RllabInvertedDoublePendulum-v5", dict(n_episodes=12, delta=0.99, step_size=2.0, seed=7)
+    envs = [make_vec_env(task, n_envs=4, vec_env_cls=cls) for cls in (NativeVecEnv, DummyVecEnv)]
+    assert isinstance(envs[0], NativeVecEnv) and isinstance(envs[1], DummyVecEnv)
+    models = [PO2PE("LinearPolicy", env, **kwargs) for env in envs]
+    curves = []
+    for model in models:
+        returns: list[np.ndarray] = []
+        model._on_batch = lambda batch, model=model, returns=returns: (  # type: ignore[method-assign]
+            returns.append(batch.episode_rewards.copy()),
+            type(model)._on_batch(model, batch),
+        )
+        model.learn(4000)
+        curves.append(np.concatenate(returns))
+    assert len(curves[0]) >= 24  # at least two batches
+    np.testing.assert_array_equal(curves[0], curves[1])
+    np.testing.assert_array_equal(models[0]._behavioural_parameters(), models[1]._behavioural_parameters())
+    assert models[0].num_timesteps == models[1].num_timesteps
 
 
 def test_the_callers_actions_are_left_alone():
