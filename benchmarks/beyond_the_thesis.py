@@ -5,7 +5,10 @@ equal environment-step budget, with percentile-bootstrap intervals across seeds 
 A variant is the task's entry of ``zoo_hyperparams/po2pe.yml`` (the thesis's Appendix B) with some keyword arguments
 changed (:data:`VARIANTS`), or the task's entry of another zoo file (``fast``: ``zoo_hyperparams/po2pe_fast.yml``).
 A run trains ``PO2PE`` on ``Monitor(gym.make(task))`` with one torch thread and keeps every training episode
-(return, length) in ``<out>/<task>/<variant>/<seed>.npz``; a run with a file is never redone.
+(return, length) in ``<out>/<task>/<variant>/<seed>.npz``; a run with a file is never redone. With ``--native`` it
+runs on the task's native vector env instead (as ``benchmarks.compare`` does: ``min(n_episodes, 20)`` environments,
+100 on the Swimmer, the Half-Cheetah and the Cartpole) and keeps the batches' own episodes, each at the environment
+steps consumed so far (the discarded ones included), in ``<out>/<task>/<variant>@native/<seed>.npz``.
 
 Metrics of a variant (one value per seed, then mean and 95 % interval across seeds):
 
@@ -90,6 +93,17 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
         ),
     ),
     "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
+    "n5_C10": ("n = 5, C = 10", dict(n_episodes=5, capacity=10)),
+    "n3_C5": ("n = 3, C = 5", dict(n_episodes=3, capacity=5)),
+    "n5_C5_delta0.75": ("n = 5, C = 5, δ = 0.75", dict(n_episodes=5, capacity=5, delta=0.75)),
+    "n5_C5_power2": ("n = 5, C = 5, h = R^2", dict(n_episodes=5, capacity=5, power=2.0)),
+    "n5_C5_shift": ("n = 5, C = 5, h = R - min R", dict(n_episodes=5, capacity=5, shift_return=True)),
+    "n5_C5_pdis": ("n = 5, C = 5, per-decision importance sampling", dict(n_episodes=5, capacity=5, estimator="pdis")),
+    "n5_C5_learn_std": ("n = 5, C = 5, learnable log-std", dict(n_episodes=5, capacity=5, policy_kwargs=dict(learn_std=True))),
+    "n5_C5_threshold300": (
+        "n = 5, C = 5, max_log_divergence = 300",
+        dict(n_episodes=5, capacity=5, max_log_divergence=300.0),
+    ),
 }
 
 
@@ -104,13 +118,21 @@ def settings(task: str, variant: str) -> dict[str, Any]:
     policy, kwargs, env_kwargs = thesis_settings(task, conf_file)
     if policy != "LinearPolicy" or env_kwargs:
         raise ValueError(f"task: {task!r} needs a LinearPolicy entry without env_kwargs in {conf_file}")
-    return {**kwargs, **(change if isinstance(change, dict) else {})}
+    change = dict(change) if isinstance(change, dict) else {}
+    if "policy_kwargs" in change:  # a variant's policy keywords add to the entry's (its log-std stays)
+        change["policy_kwargs"] = {**(kwargs.get("policy_kwargs") or {}), **change["policy_kwargs"]}
+    return {**kwargs, **change}
 
 
-def run_one(job: tuple[str, str, int, int, str]) -> str:
+def variant_folder(out: str, task: str, variant: str, native: bool = False) -> str:
+    """The folder of a variant's runs (``<variant>@native`` for the native vector env's)."""
+    return os.path.join(out, task, f"{variant}@native" if native else variant)
+
+
+def run_one(job: tuple[str, str, int, int, str, bool]) -> str:
     """Train one variant on one task with one seed; save its episodes. Returns the file."""
-    task, variant, seed, steps, out = job
-    path = os.path.join(out, task, variant, f"{seed}.npz")
+    task, variant, seed, steps, out, native = job
+    path = os.path.join(variant_folder(out, task, variant, native), f"{seed}.npz")
     if os.path.exists(path):
         return path
     import gymnasium as gym
@@ -118,22 +140,33 @@ def run_one(job: tuple[str, str, int, int, str]) -> str:
     from stable_baselines3.common.monitor import Monitor
 
     import sb3_po2pe  # noqa: F401  (registers the tasks)
+    from benchmarks.compare import zoo_settings
+    from benchmarks.compare.training import IterationRecorder
     from sb3_po2pe import PO2PE
+    from sb3_po2pe.common.env_util import make_vec_env
 
     th.set_num_threads(1)
-    env = Monitor(gym.make(task))
-    model = PO2PE("LinearPolicy", env, seed=seed, **settings(task, variant))
+    kwargs = settings(task, variant)
+    monitor = None
+    if native:
+        entry = zoo_settings.on_native_envs({"n_episodes": kwargs.get("n_episodes", 100)}, task)
+        model = PO2PE("LinearPolicy", make_vec_env(task, n_envs=int(entry.get("n_envs", 1)), seed=seed), seed=seed, **kwargs)
+    else:
+        monitor = Monitor(gym.make(task))
+        model = PO2PE("LinearPolicy", monitor, seed=seed, **kwargs)
+    recorder = IterationRecorder()
     start = time.perf_counter()
-    model.learn(steps)
+    model.learn(steps, callback=recorder)
     wall = time.perf_counter() - start
+    if monitor is None:
+        episodes = recorder.batch_episodes()
+        returns, lengths = episodes["return"].to_numpy(), episodes["length"].to_numpy()
+        timesteps = episodes["timesteps"].to_numpy()
+    else:
+        returns, lengths = np.array(monitor.get_episode_rewards()), np.array(monitor.get_episode_lengths())
+        timesteps = np.cumsum(lengths)
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    np.savez(
-        path + ".tmp.npz",
-        returns=np.array(env.get_episode_rewards()),
-        lengths=np.array(env.get_episode_lengths()),
-        wall=wall,
-        steps=model.num_timesteps,
-    )
+    np.savez(path + ".tmp.npz", returns=returns, lengths=lengths, timesteps=timesteps, wall=wall, steps=model.num_timesteps)
     os.replace(path + ".tmp.npz", path)
     return path
 
@@ -147,7 +180,7 @@ def interval(values: np.ndarray) -> tuple[float, float]:
 def seed_metrics(path: str, budget: int, thresholds: list[float]) -> dict[str, Any]:
     """The metrics of one run, cut at ``budget`` environment steps."""
     data = np.load(path)
-    timesteps = np.cumsum(data["lengths"])
+    timesteps = data["timesteps"] if "timesteps" in data else np.cumsum(data["lengths"])
     keep = timesteps <= budget
     returns, timesteps = data["returns"][keep], timesteps[keep]
     rolling = statistics.rolling_mean(returns, WINDOW)
@@ -158,13 +191,13 @@ def seed_metrics(path: str, budget: int, thresholds: list[float]) -> dict[str, A
     )
 
 
-def report(task: str, variants: list[str], out: str, budget: int, thresholds: list[float]) -> str:
+def report(task: str, variants: list[str], out: str, budget: int, thresholds: list[float], native: bool = False) -> str:
     """A markdown table: one row per variant (mean [95 % interval] across its seeds)."""
     header = ["variant", "seeds"] + [f"steps to {t:g}" for t in thresholds]
     header += [f"return at {budget / 1e3:.0f}k [95 % CI]", "CI width", "s per 1M steps"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for variant in variants:
-        folder = os.path.join(out, task, variant)
+        folder = variant_folder(out, task, variant, native)
         files = sorted(f for f in os.listdir(folder) if f.endswith(".npz")) if os.path.isdir(folder) else []
         if not files:
             continue
@@ -237,6 +270,7 @@ def main() -> None:
     parser.add_argument("--thresholds", type=float, nargs="*", default=None, help="default: 2500 4500 on the Cartpole")
     parser.add_argument("--procs", type=int, default=1, help="runs in parallel")
     parser.add_argument("--out", default=os.path.join("runs", "beyond_the_thesis"))
+    parser.add_argument("--native", action="store_true", help="on the task's native vector env (as benchmarks.compare)")
     args = parser.parse_args()
     if args.command == "peers":
         print(peers_table(args.out))
@@ -248,12 +282,12 @@ def main() -> None:
     for variant in args.variants:
         settings(args.task, variant)  # bad names fail before any run
     if args.command == "run":
-        jobs = [(args.task, v, s, args.steps, args.out) for v in args.variants for s in args.seeds]
+        jobs = [(args.task, v, s, args.steps, args.out, args.native) for v in args.variants for s in args.seeds]
         with multiprocessing.get_context("spawn").Pool(args.procs, maxtasksperchild=1) as pool:
             for path in pool.imap_unordered(run_one, jobs):
                 print(path, flush=True)
     thresholds = args.thresholds if args.thresholds is not None else ([2500, 4500] if "CartPole" in args.task else [])
-    print(report(args.task, args.variants, args.out, args.steps, thresholds))
+    print(report(args.task, args.variants, args.out, args.steps, thresholds, args.native))
 
 
 if __name__ == "__main__":

@@ -240,7 +240,8 @@ def test_the_thesis_figures_use_the_episodic_trpo() -> None:
     # the Cartpole's native vector env of 100 (the batches the same in law as with one env: the first n to begin)
     assert (entry["gamma"], entry["gae_lambda"], entry["n_envs"]) == (1.0, 1.0, 100)
     fixed = [spec for spec in specs if spec.algorithm == "trpo"]  # the fixed-step variant stays available
-    assert fixed and fixed[0].entry["n_steps"] == 50_000
+    # its rollout of 50,000 steps as 10 fragments of 5,000 on the native env: the same samples an update
+    assert fixed and (fixed[0].entry["n_envs"], fixed[0].entry["n_steps"]) == (10, 5_000)
     small, _ = studies.expand(studies.get("fig5.7"), "short", algos=["trpo_episodes"], seeds=[0])
     by_setting = {spec.setting: spec for spec in small}
     assert sorted(by_setting) == ["n=11, J=1", "n=50, J=1"]  # J = 2, 10 are PO²PE's only
@@ -666,3 +667,42 @@ def test_episodic_runs_record_the_batches_episodes_and_the_steps_they_consumed(t
         np.testing.assert_allclose(batches["return"], monitor["return"], atol=1e-6)
     else:  # the Monitor also holds the episodes begun after each batch's sixth, which the batches discard
         assert len(monitor) > len(batches) and monitor["length"].sum() <= model.num_timesteps
+
+
+@pytest.mark.parametrize(
+    "n_steps, expected", [(5000, 10), (50_000, 10), (4096, 8), (512, 4), (1000, 5), (128, 1), (32, 1), (8, 1), (257, 1)]
+)
+def test_fixed_rollout_envs_divide_the_rollout_into_fragments_of_at_least_the_minimum(n_steps: int, expected: int) -> None:
+    n_envs = zoo_settings.fixed_rollout_envs(n_steps)
+    assert n_envs == expected
+    assert n_steps % n_envs == 0 and (n_envs == 1 or n_steps // n_envs >= zoo_settings.FIXED_ROLLOUT_MIN_STEPS)
+    # no larger admissible number of environments was left out
+    assert not [
+        k
+        for k in range(n_envs + 1, zoo_settings.FIXED_ROLLOUT_MAX_ENVS + 1)
+        if n_steps % k == 0 and n_steps // k >= zoo_settings.FIXED_ROLLOUT_MIN_STEPS
+    ]
+
+
+def test_fixed_rollout_envs_refuses_a_non_positive_rollout() -> None:
+    with pytest.raises(ValueError, match="n_steps"):
+        zoo_settings.fixed_rollout_envs(0)
+
+
+def test_peers_give_trpo_and_ppo_the_native_env_with_the_same_samples_an_update() -> None:
+    specs, _ = studies.expand(studies.get("peers"), "short", seeds=[0])
+    by_key = {(spec.algorithm, spec.task): spec for spec in specs}
+    for (name, task), spec in by_key.items():
+        original = zoo_settings.read_entry(
+            algorithms.get(name).zoo_algo, task, algorithms.conf_path(name, algorithms.get(name).conf_name)
+        )
+        if name in ("trpo_modern", "ppo"):
+            native = task != "RllabMountainCar-v0"  # the one task without a native vector env
+            n_envs = zoo_settings.fixed_rollout_envs(original["n_steps"]) if native else 1
+            assert (spec.entry["n_envs"], spec.entry["n_steps"] * spec.entry["n_envs"]) == (n_envs, original["n_steps"])
+            assert spec.entry["batch_size"] == original["batch_size"] and spec.entry["gamma"] == original["gamma"]
+        elif name == "ars":  # its candidates are evaluated one episode at a time: one environment
+            assert spec.entry["n_envs"] == 1
+    assert by_key[("trpo_modern", "RllabHopper-v5")].entry["n_envs"] == 10
+    assert by_key[("ppo", "RllabHopper-v5")].entry["n_envs"] == 4  # 512 steps: 4 fragments of 128
+    assert by_key[("ppo", "RllabInvertedDoublePendulum-v5")].entry["n_envs"] == 1  # 128 steps: not cut

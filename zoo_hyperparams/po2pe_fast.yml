@@ -53,3 +53,23 @@ RllabSwimmer-v5:
   alpha: 2.0
   gamma: 1.0
   max_log_divergence: 300.0
+
+# Table B.2 (double pendulum) with n = 5 episodes a batch and a memory of C = 5 batches (the Cartpole's change).
+# Screened on the native vector env at 1M steps, seeds 0 and 1 (docs/beyond-the-thesis.md): 1311 [1150, 1471]
+# against 675 for n = 10, C = 3, 452 for n = 20 and 393 for n = 10 (C = 1).
+RllabInvertedDoublePendulum-v5:
+  n_timesteps: !!float 1e6
+  policy: "LinearPolicy"
+  policy_kwargs: "dict(log_std_init=-1.0)"
+  n_envs: 1
+  n_episodes: 5
+  delta: 0.99
+  capacity: 5
+  inner_iterations: 1
+  max_offline_iterations: 10
+  penalization: true
+  shift_return: false
+  step_size: 2.0
+  power: 1.0
+  alpha: 2.0
+  gamma: 1.0

@@ -1,6 +1,6 @@
 """
-The thesis's comparisons as one command: PO²PE against POIS, the thesis's TRPO and two modern peers (sb3-contrib
-TRPO with modern settings, ARS), on the package's tasks, with the settings of ``zoo_hyperparams/`` and Ray to run
+The thesis's comparisons as one command: PO²PE against POIS, the thesis's TRPO and the modern peers (sb3-contrib
+TRPO with modern settings, SB3 PPO, ARS), on the package's tasks, with the settings of ``zoo_hyperparams/`` and Ray to run
 the grid of algorithm × task × setting × seed.
 
 ::
@@ -13,6 +13,7 @@ Modules: :mod:`~benchmarks.compare.zoo_settings` (the zoo files, read the zoo's 
 (named studies, budget presets, the run specifications), :mod:`~benchmarks.compare.training` (one run),
 :mod:`~benchmarks.compare.execution` (Ray), :mod:`~benchmarks.compare.results` (tidy tables on disk),
 :mod:`~benchmarks.compare.original_logs` (the authors' stored logs), :mod:`~benchmarks.compare.statistics`
-(bootstrap intervals, IQM, steps to a threshold) and :mod:`~benchmarks.compare.report` (figures, tables,
-``benchmarks/RESULTS.md``). See ``docs/compare.md``.
+(bootstrap intervals, IQM, steps to a threshold), :mod:`~benchmarks.compare.report` (figures, tables,
+``benchmarks/RESULTS.md``) and :mod:`~benchmarks.compare.cost` (what studies cost, here and on K cores).
+See ``docs/compare.md``.
 """

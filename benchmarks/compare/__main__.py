@@ -10,6 +10,7 @@
         --budget short --out runs/grid
     python -m benchmarks.compare run fig5.1 --budget thesis --out runs/fig5.1-thesis --address ray://head:10001
     python -m benchmarks.compare report runs/fig5.1 [--publish]
+    python -m benchmarks.compare cost runs/fig5.1 runs/fig5.6 --cores 1 16 64
 
 See ``docs/compare.md``.
 """
@@ -71,6 +72,9 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write into benchmarks/studies/<study>/ and regenerate the study's part of benchmarks/RESULTS.md",
     )
+    cost = commands.add_parser("cost", help="what study folders cost: measured runs, missing runs, hours on K cores")
+    cost.add_argument("outs", type=Path, nargs="+", help="study folders")
+    cost.add_argument("--cores", type=int, nargs="+", default=[1, 16, 64], help="machine or cluster sizes (default 1 16 64)")
     return parser
 
 
@@ -209,6 +213,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             return list_command()
         if args.command == "run":
             return run_command(args, arguments)
+        if args.command == "cost":
+            from benchmarks.compare import cost
+
+            for cores in args.cores:
+                check_integer("--cores", cores, 1)
+            print(cost.cost_table(args.outs, args.cores))
+            return 0
         from benchmarks.compare import report
 
         return report.report_command(

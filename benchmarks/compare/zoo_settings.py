@@ -28,6 +28,12 @@ STOP_CALLBACK = "sb3_po2pe.zoo.callbacks.StopTrainingOnMaxIterations"
 #: step costs next to nothing (the Cartpole, whose cost is the collection's per vector step); benchmarks/RESULTS.md
 NATIVE_ENVS = 20
 NATIVE_ENVS_BY_TASK = {"RllabCartPole-v0": 100, "RllabSwimmer-v5": 100, "RllabHalfCheetah-v5": 100}
+#: at most this many sub-environments for a fixed-rollout algorithm (TRPO, PPO: an entry with ``n_steps``) ...
+FIXED_ROLLOUT_MAX_ENVS = 10
+#: ... each of which steps at least this many steps a rollout (``n_steps`` is per environment: the rollout of
+#: ``n_steps`` steps of one env becomes ``n_envs`` fragments of ``n_steps / n_envs``, the same number of samples an
+#: update; fragments shorter than this would cut GAE's credit assignment more than the one env's rollout does)
+FIXED_ROLLOUT_MIN_STEPS = 128
 
 
 def zoo_file(name: str) -> Path:
@@ -174,11 +180,17 @@ def with_budget(entry: dict[str, Any], *, n_timesteps: int, max_iterations: int 
 
 def on_native_envs(entry: dict[str, Any], task: str) -> dict[str, Any]:
     """
-    A copy of an episodic entry (one with ``n_episodes``, PO²PE's and POIS's) that runs on the task's native vector
-    env: ``n_envs = min(n_episodes, NATIVE_ENVS_BY_TASK.get(task, NATIVE_ENVS))`` where the task has one
+    A copy of an entry that runs on the task's native vector env, where the task has one
     (:func:`sb3_po2pe.common.env_util.native_vector_entry_point`) and the zoo would use it (no ``env_wrapper``); the
-    entry itself otherwise. The batches are the same in distribution (each holds the first ``n`` episodes to begin);
-    the steps of the episodes begun after those are discarded, and counted.
+    entry itself otherwise.
+
+    - An episodic entry (one with ``n_episodes``: PO²PE's, POIS's, ``trpo_episodes``'s):
+      ``n_envs = min(n_episodes, NATIVE_ENVS_BY_TASK.get(task, NATIVE_ENVS))``. The batches are the same in
+      distribution (each holds the first ``n`` episodes to begin); the steps of the episodes begun after those are
+      discarded, and counted.
+    - A fixed-rollout entry of one environment (``n_steps``: TRPO's, PPO's): ``n_envs = k`` of
+      :func:`fixed_rollout_envs` and ``n_steps / k`` steps each, the same samples an update.
+    - Anything else (ARS's, an entry that sets ``n_envs`` > 1 itself): unchanged.
 
     :param entry: a raw zoo entry
     :param task: the task
@@ -186,8 +198,33 @@ def on_native_envs(entry: dict[str, Any], task: str) -> dict[str, Any]:
     """
     from sb3_po2pe.common.env_util import native_vector_entry_point
 
-    if "n_episodes" not in entry or entry.get("env_wrapper") or native_vector_entry_point(task) is None:
+    if entry.get("env_wrapper") or native_vector_entry_point(task) is None:
         return entry
-    new = copy.deepcopy(entry)
-    new["n_envs"] = max(1, min(int(entry["n_episodes"]), NATIVE_ENVS_BY_TASK.get(task, NATIVE_ENVS)))
-    return new
+    if "n_episodes" in entry:
+        new = copy.deepcopy(entry)
+        new["n_envs"] = max(1, min(int(entry["n_episodes"]), NATIVE_ENVS_BY_TASK.get(task, NATIVE_ENVS)))
+        return new
+    if "n_steps" in entry and int(entry.get("n_envs", 1)) == 1:
+        n_envs = fixed_rollout_envs(int(entry["n_steps"]))
+        if n_envs > 1:
+            new = copy.deepcopy(entry)
+            new["n_envs"], new["n_steps"] = n_envs, int(entry["n_steps"]) // n_envs
+            return new
+    return entry
+
+
+def fixed_rollout_envs(n_steps: int) -> int:
+    """
+    The number of sub-environments that a fixed-rollout entry of one environment and ``n_steps`` steps a rollout gets
+    on a native vector env: the largest ``k <= FIXED_ROLLOUT_MAX_ENVS`` that divides ``n_steps`` with
+    ``n_steps / k >= FIXED_ROLLOUT_MIN_STEPS`` (1 when there is none). The rollout keeps its ``n_steps`` samples, so
+    the updates, their batches and their number at a step budget stay the entry's; what changes is that the rollout
+    is made of ``k`` fragments, each ended by a bootstrap on the critic (as one env's rollout is at its end).
+
+    :param n_steps: the entry's ``n_steps`` with one environment
+    :return: the number of sub-environments
+    """
+    if n_steps < 1:
+        raise ValueError(f"n_steps: {n_steps} must be a positive integer")
+    ks = range(1, FIXED_ROLLOUT_MAX_ENVS + 1)
+    return max((k for k in ks if n_steps % k == 0 and n_steps // k >= FIXED_ROLLOUT_MIN_STEPS), default=1)
