@@ -186,6 +186,37 @@ def test_a_damaged_run_is_left_out_of_a_publish_and_named(tmp_path: Path, reposi
     assert (repository / "benchmarks" / "RESULTS.md").read_text().startswith("# Benchmark results\n\nkeep me\n")
 
 
+def test_a_publish_that_would_drop_published_runs_is_refused_unless_replace(tmp_path: Path, repository: Path) -> None:
+    assert publish(study_folder(tmp_path / "study")) == 0  # 4 runs: po2pe and trpo, seeds 0 and 1
+    published = repository / "benchmarks" / "studies" / "fig5.1"
+    before = snapshot(repository)
+    # another folder of the same study with the po2pe runs only (e.g. a new task run elsewhere): refused, untouched
+    other = tmp_path / "other"
+    other.mkdir()
+    for s in SPECS[:2]:
+        results.write_run(other, s, run_result(s.algorithm, s.seed), 1)
+    write_record(other, SPECS[:2])
+    dropped = r"2 runs that .* does not \(trpo/RllabCartPole-v0/zoo/0, trpo/RllabCartPole-v0/zoo/1\)"
+    with pytest.raises(ValueError, match=dropped):
+        publish(other)
+    assert snapshot(repository) == before
+    with pytest.raises(ValueError, match="--replace: only with --publish"):
+        report.report_command(other, original_logs=None, into=tmp_path / "into", publish=False, replace=True)
+    # with every published run (and one more), it publishes; with --replace, a subset does too
+    for s in [*SPECS[2:], spec("po2pe", 2)]:
+        results.write_run(other, s, run_result(s.algorithm, s.seed), 1)
+    write_record(other, [*SPECS, spec("po2pe", 2)])
+    assert report.dropped_runs(other, published) == []
+    assert publish(other) == 0
+    assert pd.read_csv(published / "final_return.csv").set_index("algorithm").loc["po2pe", "seeds"] == 3
+    subset = tmp_path / "subset"
+    subset.mkdir()
+    results.write_run(subset, SPECS[0], run_result("po2pe", 0), 1)
+    write_record(subset, SPECS[:1])
+    assert report.report_command(subset, original_logs=None, into=None, publish=True, replace=True) == 0
+    assert pd.read_csv(published / "final_return_per_run.csv")["seed"].tolist() == [0]
+
+
 # -------------------------------------------------------------------------------------------------
 # 4. One writer per study folder; a staging folder per writer
 # -------------------------------------------------------------------------------------------------

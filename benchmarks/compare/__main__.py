@@ -72,6 +72,11 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write into benchmarks/studies/<study>/ and regenerate the study's part of benchmarks/RESULTS.md",
     )
+    report.add_argument(
+        "--replace",
+        action="store_true",
+        help="with --publish: publish even if the published report holds runs this folder does not (they are dropped)",
+    )
     cost = commands.add_parser("cost", help="what study folders cost: measured runs, missing runs, hours on K cores")
     cost.add_argument("outs", type=Path, nargs="+", help="study folders")
     cost.add_argument("--cores", type=int, nargs="+", default=[1, 16, 64], help="machine or cluster sizes (default 1 16 64)")
@@ -223,7 +228,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         from benchmarks.compare import report
 
         return report.report_command(
-            args.out, original_logs=args.original_logs, into=args.into, publish=args.publish, machine=args.machine
+            args.out,
+            original_logs=args.original_logs,
+            into=args.into,
+            publish=args.publish,
+            machine=args.machine,
+            replace=args.replace,
         )
     except ValueError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)

@@ -619,19 +619,50 @@ def _swap_in(staging: Path, destination: Path) -> None:
         shutil.rmtree(previous)
 
 
-def publish_study(out: Path, *, original_path: Path | None = None, machine: str | None = None) -> Path:
+def dropped_runs(out: Path, destination: Path) -> list[str]:
+    """
+    The runs of a published report (its ``final_return_per_run.csv``) that a report of ``out`` would not hold.
+
+    :param out: the study folder
+    :param destination: the published folder
+    :return: ``algorithm/task/setting/seed`` of each such run, sorted
+    """
+    published = destination / "final_return_per_run.csv"
+    if not published.is_file():
+        return []
+    keys = ["algorithm", "task", "setting", "seed"]
+    before = pd.read_csv(published, usecols=keys)
+    now = set()
+    for run_id in results.scan_runs(out).finished:
+        spec = json.loads((results.run_folder(out, run_id) / "spec.json").read_text())
+        now.add(tuple(str(spec[key]) for key in keys))
+    return sorted("/".join(row) for row in before.astype(str).itertuples(index=False) if tuple(row) not in now)
+
+
+def publish_study(out: Path, *, original_path: Path | None = None, machine: str | None = None, replace: bool = False) -> Path:
     """
     Write a named study's report into ``benchmarks/studies/<study>/`` and regenerate the comparisons' section of
     ``benchmarks/RESULTS.md``. The report is built in a staging folder of ``benchmarks/studies`` and swapped in once
-    complete: a report that fails leaves the published files and ``RESULTS.md`` as they were.
+    complete: a report that fails leaves the published files and ``RESULTS.md`` as they were. A report that would
+    drop runs the published one holds (another folder with fewer tasks, algorithms or seeds) is refused unless
+    ``replace``.
 
     :param out: the study folder
     :param original_path: the authors' logs
     :param machine: the machine's description for the summary
+    :param replace: publish even when runs of the published report would be dropped
     :return: the published folder
+    :raises ValueError: when runs would be dropped and not ``replace``, before anything is written
     """
     record = results.read_record(out)
     destination = published_folder(record, out)
+    dropped = dropped_runs(out, destination)
+    if dropped and not replace:
+        listed = ", ".join(dropped[:8]) + (f" and {len(dropped) - 8} more" if len(dropped) > 8 else "")
+        raise ValueError(
+            f"--publish: {destination} holds {len(dropped)} runs that {out} does not ({listed}); publishing would drop "
+            "them. Copy their run folders into this study folder, publish elsewhere (--into), or pass --replace"
+        )
     PUBLISHED.mkdir(parents=True, exist_ok=True)
     with results.study_lock(PUBLISHED, f"report {out} --publish"):
         staging = Path(tempfile.mkdtemp(prefix=f".{destination.name}.", suffix=".partial", dir=PUBLISHED))
@@ -668,15 +699,23 @@ def record_legacy_hashes(out: Path, stream: Any = None) -> None:
 
 
 def report_command(
-    out: Path, *, original_logs: Path | None, into: Path | None, publish: bool, machine: str | None = None
+    out: Path,
+    *,
+    original_logs: Path | None,
+    into: Path | None,
+    publish: bool,
+    machine: str | None = None,
+    replace: bool = False,
 ) -> int:
     """``python -m benchmarks.compare report``."""
     if publish and into is not None:
         raise ValueError("--into and --publish: give one of them")
+    if replace and not publish:
+        raise ValueError("--replace: only with --publish")
     results.read_record(out)  # a study folder, before anything is written
     record_legacy_hashes(out)
     if publish:
-        folder = publish_study(out, original_path=original_logs, machine=machine)
+        folder = publish_study(out, original_path=original_logs, machine=machine, replace=replace)
         print(f"published {folder} and regenerated the comparisons' section of {RESULTS_MD}", file=sys.stderr)
     else:
         folder = report(out, original_path=original_logs, into=into, machine=machine)
