@@ -19,6 +19,9 @@ are medians over rounds). Sections (``--sections``, all by default):
 - ``mujoco_vector``: the native vector envs of the rllab MuJoCo tasks (``--vector-tasks``) with 20 and 100
   sub-environments, on 1 and 2 threads, against ``gym.make``: stepping with random actions, and PO²PE's ``learn()``
   (the zoo entries of Tables B.2-B.6, ``--iterations`` batches from the zero policy);
+- ``fixed_rollout``: ``learn()`` of the fixed-rollout peers of ``benchmarks.compare`` (``trpo_modern``, ``ppo``) on
+  one ``gym.make`` env against the native vector env with the rollout cut into fragments (``--vector-tasks``,
+  ``--fixed-rollout-steps``);
 - ``offline``: the offline optimisation at the Humanoid size (``benchmarks/offline_step.py``, when present).
 
 Usage::
@@ -27,11 +30,14 @@ Usage::
     python benchmarks/throughput.py --sections vector vector_learn mountain_car --rounds 3
     python benchmarks/throughput.py --sections mujoco --tasks Swimmer-v5 --rounds 5
     python benchmarks/throughput.py --sections mujoco_vector --rounds 3
+    python benchmarks/throughput.py --sections fixed_rollout --rounds 2 --fixed-rollout-steps 50000
 """
 
 import argparse
+import contextlib
 import functools
 import importlib.util
+import io
 import os
 import statistics
 import subprocess
@@ -559,6 +565,70 @@ def mujoco_vector_section(tasks: list[str], rounds: int, iterations: int) -> Non
         print(f"| {task} | " + " | ".join(cells) + " |", flush=True)
 
 
+# ------------------------------------------------------------------- fixed-rollout peers on the native envs
+def fixed_rollout_learn(algo: str, task: str, native: bool, n_timesteps: int, seed: int) -> float:
+    """
+    Seconds of ``learn(n_timesteps)`` of a peer (``trpo_modern``, ``ppo``) with its zoo entry as ``benchmarks.compare``
+    builds it: on one ``gym.make`` env (the entry itself) or on the native vector env with the rollout cut into
+    fragments (:func:`benchmarks.compare.zoo_settings.on_native_envs`), through the zoo's own experiment manager.
+    """
+    sys.path.insert(0, REPO_ROOT)
+    import yaml
+
+    from benchmarks.compare import algorithms, zoo_settings
+
+    algorithm = algorithms.get(algo)
+    algorithms.register_with_zoo(algorithm.zoo_algo)
+    entry = zoo_settings.read_entry(algorithm.zoo_algo, task, algorithms.conf_path(algo, algorithm.conf_name))
+    if native:
+        entry = zoo_settings.on_native_envs(entry, task)
+    entry["n_timesteps"] = n_timesteps
+    with tempfile.TemporaryDirectory() as folder:
+        conf = os.path.join(folder, "conf.yml")
+        with open(conf, "w") as file_handler:
+            yaml.safe_dump({task: entry}, file_handler)
+        with contextlib.redirect_stdout(io.StringIO()):
+            manager = zoo_settings.experiment_manager(
+                algorithm.zoo_algo, task, conf, log_folder=folder, seed=seed, n_timesteps=n_timesteps
+            )
+            setup = manager.setup_experiment()
+            assert setup is not None
+            model, _ = setup
+            start = time.perf_counter()
+            manager.learn(model)
+            return time.perf_counter() - start
+
+
+def fixed_rollout_section(tasks: list[str], rounds: int, n_timesteps: int) -> None:
+    """``trpo_modern`` and ``ppo`` on one ``gym.make`` env against the native vector env (zoo_settings.on_native_envs)."""
+    print(
+        f"\n### The fixed-rollout peers on the native vector envs ({n_timesteps:,} steps of `learn()` through the zoo; "
+        "seconds per 1M steps; ratio of `gym.make`'s to the native env's)\n"
+    )
+    print("| algorithm | task | sub-environments × steps | `gym.make` | native | speed-up |")
+    print("|---|---|---|---|---|---|")
+    sys.path.insert(0, REPO_ROOT)
+    from benchmarks.compare import algorithms, zoo_settings
+
+    for algo in ("trpo_modern", "ppo"):
+        for task in tasks:
+            algorithm = algorithms.get(algo)
+            entry = zoo_settings.read_entry(algorithm.zoo_algo, task, algorithms.conf_path(algo, algorithm.conf_name))
+            native_entry = zoo_settings.on_native_envs(entry, task)
+            layout = f"{native_entry.get('n_envs', 1)} × {native_entry['n_steps']}"
+            results = timed_rounds(
+                {
+                    "single": functools.partial(fixed_rollout_learn, algo, task, False, n_timesteps),
+                    "native": functools.partial(fixed_rollout_learn, algo, task, True, n_timesteps),
+                },
+                rounds,
+            )
+            single = statistics.median(results["single"]) / n_timesteps * 1e6
+            native = statistics.median(results["native"]) / n_timesteps * 1e6
+            ratio = median_ratio(results["single"], results["native"])
+            print(f"| {algo} | {task} | {layout} | {single:,.0f} | {native:,.0f} | {ratio:.1f}x |", flush=True)
+
+
 # ------------------------------------------------------------------------------- offline step (Humanoid size)
 def offline_section() -> None:
     """
@@ -575,7 +645,17 @@ def offline_section() -> None:
     subprocess.run(command, check=False)
 
 
-SECTIONS = ("vector", "vector_learn", "zoo", "mountain_car", "subproc", "mujoco", "mujoco_vector", "offline")
+SECTIONS = (
+    "vector",
+    "vector_learn",
+    "zoo",
+    "mountain_car",
+    "subproc",
+    "mujoco",
+    "mujoco_vector",
+    "fixed_rollout",
+    "offline",
+)
 
 
 def main() -> None:
@@ -590,6 +670,9 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=5, help="PO2PE iterations per round (mujoco_vector section)")
     parser.add_argument("--vector-tasks", nargs="+", default=list(RLLAB_MUJOCO), help="tasks of the mujoco_vector section")
     parser.add_argument("--mountain-car-before", default=MOUNTAIN_CAR_BEFORE, help="git revision of the old solver")
+    parser.add_argument(
+        "--fixed-rollout-steps", type=int, default=50_000, help="steps of learn() per round (fixed_rollout section)"
+    )
     args = parser.parse_args()
     th.set_num_threads(1)
     print(f"torch threads: {th.get_num_threads()}, {args.rounds} rounds, medians over rounds")
@@ -607,6 +690,8 @@ def main() -> None:
         mujoco_section(args.tasks, args.episodes, args.batches, args.rounds)
     if "mujoco_vector" in args.sections:
         mujoco_vector_section(args.vector_tasks, args.rounds, args.iterations)
+    if "fixed_rollout" in args.sections:
+        fixed_rollout_section(args.vector_tasks, args.rounds, args.fixed_rollout_steps)
     if "offline" in args.sections:
         offline_section()
 

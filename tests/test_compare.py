@@ -153,7 +153,8 @@ def test_budgets_change_only_the_budget() -> None:
     assert (po2pe.max_iterations, po2pe.n_timesteps) == (50, 1_000_000)  # 10 % of 500 iterations, at most 1M steps
     assert zoo_settings.stop_iterations(po2pe.entry) == 50 and po2pe.entry["delta"] == 0.75
     assert (trpo.max_iterations, trpo.n_timesteps) == (None, 1_000_000)
-    assert trpo.entry["n_steps"] == 50_000 and "callback" not in trpo.entry
+    # 50,000 steps a rollout, as 10 native environments of 5,000 (zoo_settings.fixed_rollout_envs)
+    assert trpo.entry["n_steps"] * trpo.entry["n_envs"] == 50_000 and "callback" not in trpo.entry
     thesis, _ = studies.expand(fig, "thesis", algos=["po2pe"])
     assert len(thesis) == 20 and thesis[0].max_iterations == 500 and thesis[0].n_timesteps == 25_000_000
     equal, _ = studies.expand(peers, "short", algos=["po2pe", "ars"])
