@@ -54,9 +54,10 @@ RllabSwimmer-v5:
   gamma: 1.0
   max_log_divergence: 300.0
 
-# Table B.2 (double pendulum) with n = 5 episodes a batch and a memory of C = 5 batches (the Cartpole's change).
-# Screened on the native vector env at 1M steps, seeds 0 and 1 (docs/beyond-the-thesis.md): 1311 [1150, 1471]
-# against 675 for n = 10, C = 3, 452 for n = 20 and 393 for n = 10 (C = 1).
+# Table B.2 (double pendulum) with n = 5 episodes a batch, a memory of C = 5 batches (the Cartpole's change) and
+# h = R^2 (power 2; Table B.9's β = 2). Screened on the native vector env at 1M steps, seeds 0 and 1
+# (docs/beyond-the-thesis.md): 2433 (2523, 2343) against 1311 (1154, 1484) with h = R, 675 for n = 10, C = 3, 452 for
+# n = 20 and 393 for n = 10 (C = 1).
 RllabInvertedDoublePendulum-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
@@ -70,6 +71,27 @@ RllabInvertedDoublePendulum-v5:
   penalization: true
   shift_return: false
   step_size: 2.0
-  power: 1.0
+  power: 2.0
+  alpha: 2.0
+  gamma: 1.0
+
+# Table B.6 (Half-Cheetah) with n = 5 episodes a batch, a memory of C = 5 batches and h = (R - min R)^2 (power 2;
+# the table's shift kept: the returns start negative). Screened on the native vector env at 1M steps, seeds 0 and 1
+# (docs/beyond-the-thesis.md): 303 (243, 363) against 282 (135, 428) with power 1 and 97 (77, 117) for the reference.
+# A screen only: not yet run against the peers.
+RllabHalfCheetah-v5:
+  n_timesteps: !!float 1e6
+  policy: "LinearPolicy"
+  policy_kwargs: "dict(log_std_init=-0.03)"
+  n_envs: 1
+  n_episodes: 5
+  delta: 0.7
+  capacity: 5
+  inner_iterations: 1
+  max_offline_iterations: 10
+  penalization: true
+  shift_return: true
+  step_size: 1.0
+  power: 2.0
   alpha: 2.0
   gamma: 1.0

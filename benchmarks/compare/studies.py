@@ -40,7 +40,8 @@ RLLAB_TASKS = (
 THRESHOLDS: dict[str, tuple[float, ...]] = {
     "RllabCartPole-v0": (2500.0, 4500.0),
     "RllabMountainCar-v0": (-100.0, -70.0),
-    "RllabInvertedDoublePendulum-v5": (500.0, 1000.0),
+    # 4500: near what the best peer reaches at 1M steps (PPO 4638 on seed 0, 500 steps of about 9.3; beyond-the-thesis.md)
+    "RllabInvertedDoublePendulum-v5": (500.0, 1000.0, 4500.0),
     "RllabSwimmer-v5": (30.0, 40.0),
     "RllabHopper-v5": (500.0, 1000.0),
     "RllabHalfCheetah-v5": (0.0, 500.0),
