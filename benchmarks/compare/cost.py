@@ -9,7 +9,6 @@ On K cores a study cannot finish sooner than its longest run, nor sooner than it
 gives the larger of the two, a lower bound that a greedy schedule of runs, longest first, stays within 4/3 of.
 """
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -36,7 +35,7 @@ def run_costs(out: Path) -> pd.DataFrame:
     finished = results.scan_runs(out).finished
     walls: dict[tuple[str, str, str], list[float]] = {}
     for run_id, info in finished.items():
-        spec = json.loads((results.run_folder(out, run_id) / "spec.json").read_text())
+        spec = results.read_spec(out, run_id)
         walls.setdefault((spec["algorithm"], spec["task"], spec["setting"]), []).append(float(info["wall_time"]))
     missing: dict[tuple[str, str, str], int] = {}
     for run_id in record["runs"]:
@@ -47,9 +46,9 @@ def run_costs(out: Path) -> pd.DataFrame:
     for key in sorted(set(walls) | set(missing)):
         seconds = np.asarray(walls.get(key, []), dtype=float)
         median = float(np.median(seconds)) if len(seconds) else float("nan")
-        total = float(seconds.sum()) + missing.get(key, 0) * median
         longest = float(seconds.max()) if len(seconds) else float("nan")
         count = missing.get(key, 0)
+        total = float(seconds.sum()) + count * median
         rows.append((record["study"], record["budget"], *key, len(seconds), count, median, longest, total / 3600))
     return pd.DataFrame(rows, columns=COST_COLUMNS)
 

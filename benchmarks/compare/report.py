@@ -23,7 +23,6 @@ Runs whose files do not match their ``info.json`` are left out and named; the te
 or the run folders is escaped in the markdown.
 """
 
-import json
 import os
 import re
 import shutil
@@ -189,7 +188,7 @@ def wall_table(out: Path, scan: results.Scan | None = None) -> pd.DataFrame:
     """:return: per algorithm and task: median wall-clock seconds of training per million steps, runs"""
     rows = []
     for run_id, info in (scan if scan is not None else results.scan_runs(out)).finished.items():
-        spec = json.loads((results.run_folder(out, run_id) / "spec.json").read_text())
+        spec = results.read_spec(out, run_id)
         if info.get("num_timesteps"):
             rows.append((spec["algorithm"], spec["task"], info["train_time"] / info["num_timesteps"] * 1e6))
     frame = pd.DataFrame(rows, columns=["algorithm", "task", "seconds_per_million_steps"])
@@ -634,7 +633,7 @@ def dropped_runs(out: Path, destination: Path) -> list[str]:
     before = pd.read_csv(published, usecols=keys)
     now = set()
     for run_id in results.scan_runs(out).finished:
-        spec = json.loads((results.run_folder(out, run_id) / "spec.json").read_text())
+        spec = results.read_spec(out, run_id)
         now.add(tuple(str(spec[key]) for key in keys))
     return sorted("/".join(row) for row in before.astype(str).itertuples(index=False) if tuple(row) not in now)
 

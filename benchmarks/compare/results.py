@@ -153,6 +153,15 @@ def finished_runs(out: Path) -> dict[str, dict[str, Any]]:
     return scan_runs(out).finished
 
 
+def read_spec(out: Path, run_id: str) -> dict[str, Any]:
+    """
+    :param out: the study folder
+    :param run_id: a run of it (a finished one: its ``spec.json`` was checked by :func:`scan_runs`)
+    :return: the run's ``spec.json`` (the :class:`~benchmarks.compare.studies.RunSpec` as a dict)
+    """
+    return json.loads((run_folder(out, run_id) / "spec.json").read_text())
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Checking a run folder against its info.json
 # ---------------------------------------------------------------------------------------------------------------
