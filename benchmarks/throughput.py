@@ -22,6 +22,9 @@ are medians over rounds). Sections (``--sections``, all by default):
 - ``fixed_rollout``: ``learn()`` of the fixed-rollout peers of ``benchmarks.compare`` (``trpo_modern``, ``ppo``) on
   one ``gym.make`` env against the native vector env with the rollout cut into fragments (``--vector-tasks``,
   ``--fixed-rollout-steps``);
+- ``ars``: ``learn()`` of sb3-contrib's ARS (candidates one after the other, one ``gym.make`` env) against
+  ``VectorARS`` (candidates side by side on the native vector env), as ``benchmarks.compare`` runs them
+  (``--vector-tasks``, ``--fixed-rollout-steps``);
 - ``offline``: the offline optimisation at the Humanoid size (``benchmarks/offline_step.py``, when present).
 
 Usage::
@@ -31,6 +34,7 @@ Usage::
     python benchmarks/throughput.py --sections mujoco --tasks Swimmer-v5 --rounds 5
     python benchmarks/throughput.py --sections mujoco_vector --rounds 3
     python benchmarks/throughput.py --sections fixed_rollout --rounds 2 --fixed-rollout-steps 50000
+    python benchmarks/throughput.py --sections ars --rounds 2 --fixed-rollout-steps 20000
 """
 
 import argparse
@@ -573,23 +577,32 @@ def fixed_rollout_learn(algo: str, task: str, native: bool, n_timesteps: int, se
     fragments (:func:`benchmarks.compare.zoo_settings.on_native_envs`), through the zoo's own experiment manager.
     """
     sys.path.insert(0, REPO_ROOT)
-    import yaml
 
     from benchmarks.compare import algorithms, zoo_settings
 
     algorithm = algorithms.get(algo)
-    algorithms.register_with_zoo(algorithm.zoo_algo)
     entry = zoo_settings.read_entry(algorithm.zoo_algo, task, algorithms.conf_path(algo, algorithm.conf_name))
     if native:
         entry = zoo_settings.on_native_envs(entry, task)
-    entry["n_timesteps"] = n_timesteps
+    return zoo_learn(algorithm.zoo_algo, task, entry, n_timesteps, seed)
+
+
+def zoo_learn(zoo_algo: str, task: str, entry: dict[str, Any], n_timesteps: int, seed: int) -> float:
+    """Seconds of ``learn(n_timesteps)`` of the zoo algorithm ``zoo_algo`` with ``entry``, through the zoo's own manager."""
+    sys.path.insert(0, REPO_ROOT)
+    import yaml
+
+    from benchmarks.compare import algorithms, zoo_settings
+
+    algorithms.register_with_zoo(zoo_algo)
+    entry = {**entry, "n_timesteps": n_timesteps}
     with tempfile.TemporaryDirectory() as folder:
         conf = os.path.join(folder, "conf.yml")
         with open(conf, "w") as file_handler:
             yaml.safe_dump({task: entry}, file_handler)
         with contextlib.redirect_stdout(io.StringIO()):
             manager = zoo_settings.experiment_manager(
-                algorithm.zoo_algo, task, conf, log_folder=folder, seed=seed, n_timesteps=n_timesteps
+                zoo_algo, task, conf, log_folder=folder, seed=seed, n_timesteps=n_timesteps
             )
             setup = manager.setup_experiment()
             assert setup is not None
@@ -629,6 +642,34 @@ def fixed_rollout_section(tasks: list[str], rounds: int, n_timesteps: int) -> No
             print(f"| {algo} | {task} | {layout} | {single:,.0f} | {native:,.0f} | {ratio:.1f}x |", flush=True)
 
 
+def ars_section(tasks: list[str], rounds: int, n_timesteps: int) -> None:
+    """sb3-contrib's ARS on one ``gym.make`` env against VectorARS on the native vector env (``benchmarks.compare``'s)."""
+    print(
+        f"\n### ARS: sb3-contrib's one-after-the-other evaluation against VectorARS's side-by-side one ({n_timesteps:,} "
+        "steps of `learn()` through the zoo; seconds per 1M steps)\n"
+    )
+    print("| task | candidates (sub-environments) | ARS, `gym.make` | VectorARS, native | speed-up |")
+    print("|---|---|---|---|---|")
+    sys.path.insert(0, REPO_ROOT)
+    from benchmarks.compare import algorithms, zoo_settings
+
+    algorithm = algorithms.get("ars")
+    for task in tasks:
+        entry = zoo_settings.read_entry("ars", task, algorithms.conf_path("ars", algorithm.conf_name))
+        native_entry = zoo_settings.on_native_envs(entry, task)
+        results = timed_rounds(
+            {
+                "ars": functools.partial(zoo_learn, "ars", task, entry, n_timesteps),
+                "vector": functools.partial(zoo_learn, algorithm.zoo_algo, task, native_entry, n_timesteps),
+            },
+            rounds,
+        )
+        single = statistics.median(results["ars"]) / n_timesteps * 1e6
+        vector = statistics.median(results["vector"]) / n_timesteps * 1e6
+        ratio = median_ratio(results["ars"], results["vector"])
+        print(f"| {task} | {native_entry.get('n_envs', 1)} | {single:,.0f} | {vector:,.0f} | {ratio:.1f}x |", flush=True)
+
+
 # ------------------------------------------------------------------------------- offline step (Humanoid size)
 def offline_section() -> None:
     """
@@ -654,6 +695,7 @@ SECTIONS = (
     "mujoco",
     "mujoco_vector",
     "fixed_rollout",
+    "ars",
     "offline",
 )
 
@@ -692,6 +734,8 @@ def main() -> None:
         mujoco_vector_section(args.vector_tasks, args.rounds, args.iterations)
     if "fixed_rollout" in args.sections:
         fixed_rollout_section(args.vector_tasks, args.rounds, args.fixed_rollout_steps)
+    if "ars" in args.sections:
+        ars_section(args.vector_tasks, args.rounds, args.fixed_rollout_steps)
     if "offline" in args.sections:
         offline_section()
 

@@ -702,8 +702,9 @@ def test_peers_give_trpo_and_ppo_the_native_env_with_the_same_samples_an_update(
             n_envs = zoo_settings.fixed_rollout_envs(original["n_steps"]) if native else 1
             assert (spec.entry["n_envs"], spec.entry["n_steps"] * spec.entry["n_envs"]) == (n_envs, original["n_steps"])
             assert spec.entry["batch_size"] == original["batch_size"] and spec.entry["gamma"] == original["gamma"]
-        elif name == "ars":  # its candidates are evaluated one episode at a time: one environment
-            assert spec.entry["n_envs"] == 1
+        elif name == "ars":  # one sub-environment per candidate's episode, where the task has a native vector env
+            native = task != "RllabMountainCar-v0"
+            assert spec.entry["n_envs"] == (2 * original["n_delta"] * original["n_eval_episodes"] if native else 1)
     assert by_key[("trpo_modern", "RllabHopper-v5")].entry["n_envs"] == 10
     assert by_key[("ppo", "RllabHopper-v5")].entry["n_envs"] == 4  # 512 steps: 4 fragments of 128
     assert by_key[("ppo", "RllabInvertedDoublePendulum-v5")].entry["n_envs"] == 1  # 128 steps: not cut

@@ -81,11 +81,12 @@ ALGORITHMS: dict[str, Algorithm] = {
         ),
         Algorithm(
             "ars",
-            "ars",
+            "ars_vector",
             "ars.yml",
-            "sb3_contrib:ARS",
+            "sb3_po2pe.vector_ars:VectorARS",
             "ARS",
-            "sb3-contrib ARS, linear policy, n_delta 2 (Swimmer 1), delta_std 0.02, lr 0.02",
+            "sb3-contrib ARS, linear policy, n_delta 2 (Swimmer 1), delta_std 0.02, lr 0.02; its candidates evaluated "
+            "side by side on the task's vector env (VectorARS)",
         ),
         Algorithm(
             "po2pe_fast",
@@ -175,8 +176,8 @@ def conf_path(name: str, conf_name: str | None = None) -> Path:
 
 def register_with_zoo(zoo_algo: str) -> None:
     """
-    Make the zoo know ``zoo_algo``: the package's algorithms (PO²PE, POIS, EpisodicTRPO as ``trpo_episodes``) through
-    :func:`sb3_po2pe.zoo.register`, the others are the zoo's own.
+    Make the zoo know ``zoo_algo``: the package's algorithms (PO²PE, POIS, EpisodicTRPO as ``trpo_episodes``,
+    VectorARS as ``ars_vector``) through :func:`sb3_po2pe.zoo.register`, the others are the zoo's own.
 
     :param zoo_algo: the zoo's algorithm name
     :raises ValueError: when the zoo does not know the name even then

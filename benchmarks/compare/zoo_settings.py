@@ -190,7 +190,10 @@ def on_native_envs(entry: dict[str, Any], task: str) -> dict[str, Any]:
       discarded, and counted.
     - A fixed-rollout entry of one environment (``n_steps``: TRPO's, PPO's): ``n_envs = k`` of
       :func:`fixed_rollout_envs` and ``n_steps / k`` steps each, the same samples an update.
-    - Anything else (ARS's, an entry that sets ``n_envs`` > 1 itself): unchanged.
+    - An ARS entry (``n_delta``) of one environment: ``n_envs = 2 n_delta n_eval_episodes``, one sub-environment
+      per episode of the candidates' evaluation (:class:`~sb3_po2pe.vector_ars.VectorARS` evaluates them side by
+      side; the same episodes, returns and update as sb3-contrib's one-after-the-other evaluation).
+    - Anything else (an entry that sets ``n_envs`` > 1 itself): unchanged.
 
     :param entry: a raw zoo entry
     :param task: the task
@@ -203,6 +206,10 @@ def on_native_envs(entry: dict[str, Any], task: str) -> dict[str, Any]:
     if "n_episodes" in entry:
         new = copy.deepcopy(entry)
         new["n_envs"] = max(1, min(int(entry["n_episodes"]), NATIVE_ENVS_BY_TASK.get(task, NATIVE_ENVS)))
+        return new
+    if "n_delta" in entry and int(entry.get("n_envs", 1)) == 1:
+        new = copy.deepcopy(entry)
+        new["n_envs"] = 2 * int(entry["n_delta"]) * int(entry.get("n_eval_episodes", 1))
         return new
     if "n_steps" in entry and int(entry.get("n_envs", 1)) == 1:
         n_envs = fixed_rollout_envs(int(entry["n_steps"]))

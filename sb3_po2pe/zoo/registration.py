@@ -6,8 +6,10 @@ from typing import Any
 #: The name of PO²PE in the zoo (``--algo po2pe``, ``logs/po2pe/``).
 ALGO_NAME = "po2pe"
 #: The names of all the package's algorithms in the zoo (``--algo po2pe``, ``--algo pois``, ``--algo trpo_episodes``:
-#: sb3-contrib's TRPO on batches of n complete episodes, :class:`~sb3_po2pe.episodic_trpo.EpisodicTRPO`).
-ALGO_NAMES = ("po2pe", "pois", "trpo_episodes")
+#: sb3-contrib's TRPO on batches of n complete episodes, :class:`~sb3_po2pe.episodic_trpo.EpisodicTRPO`; ``--algo
+#: ars_vector``: sb3-contrib's ARS with its candidates evaluated side by side on one vector env,
+#: :class:`~sb3_po2pe.vector_ars.VectorARS`, which takes the zoo's ARS samplers).
+ALGO_NAMES = ("po2pe", "pois", "trpo_episodes", "ars_vector")
 
 # zoo modules that bind the shared tables by name at import time
 _ALGO_TABLE_MODULES = ("rl_zoo3.utils", "rl_zoo3", "rl_zoo3.exp_manager", "rl_zoo3.train", "rl_zoo3.enjoy")
@@ -16,8 +18,11 @@ _HYPERPARAMS_TABLE_MODULES = ("rl_zoo3.hyperparams_opt", "rl_zoo3.exp_manager")
 
 def _entries() -> dict[str, dict[str, Any]]:
     """For every algorithm name: its class, Optuna sampler and converter, keyed by the zoo table they go into."""
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+
     from sb3_po2pe import PO2PE, POIS
     from sb3_po2pe.episodic_trpo import EpisodicTRPO
+    from sb3_po2pe.vector_ars import VectorARS
     from sb3_po2pe.zoo import hyperparams_opt as opt
 
     return {
@@ -35,6 +40,11 @@ def _entries() -> dict[str, dict[str, Any]]:
             "ALGOS": EpisodicTRPO,
             "HYPERPARAMS_SAMPLER": opt.sample_trpo_episodes_params,
             "HYPERPARAMS_CONVERTER": opt.convert_trpo_episodes_params,
+        },
+        "ars_vector": {
+            "ALGOS": VectorARS,
+            "HYPERPARAMS_SAMPLER": HYPERPARAMS_SAMPLER["ars"],
+            "HYPERPARAMS_CONVERTER": HYPERPARAMS_CONVERTER["ars"],
         },
     }
 
@@ -55,8 +65,9 @@ def _tables(modules: tuple[str, ...], attribute: str) -> list[dict[str, Any]]:
 
 def register() -> None:
     """
-    Register the package's algorithms (PO²PE, POIS, EpisodicTRPO) with the RL Zoo, in place, so that its ``train``,
-    ``enjoy`` and ``record_video`` accept ``--algo po2pe``, ``--algo pois`` and ``--algo trpo_episodes``.
+    Register the package's algorithms (PO²PE, POIS, EpisodicTRPO, VectorARS) with the RL Zoo, in place, so that its
+    ``train``, ``enjoy`` and ``record_video`` accept ``--algo po2pe``, ``--algo pois``, ``--algo trpo_episodes`` and
+    ``--algo ars_vector``.
 
     The zoo has no plug-in hook: ``rl_zoo3.utils.ALGOS`` is a dict that ``rl_zoo3``, ``rl_zoo3.train``,
     ``rl_zoo3.exp_manager`` and ``rl_zoo3.enjoy`` import by name, and ``--algo`` takes its choices from
