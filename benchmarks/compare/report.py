@@ -184,6 +184,63 @@ def aggregate_table(data: StudyData, final: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["algorithm", "setting", "iqm", "low", "high", "tasks", "runs"])
 
 
+#: the iterations of the checkpoint table (those a study has)
+CHECKPOINTS = (1, 10, 50, 100, 200, 300, 400, 500)
+CHECKPOINT_COLUMNS = [
+    "task",
+    "setting",
+    "algorithm",
+    "iteration",
+    "seeds",
+    "mean",
+    "low",
+    "high",
+    "width",
+    "paired_seeds",
+    "paired_difference",
+    "paired_low",
+    "paired_high",
+]
+
+
+def checkpoint_table(data: StudyData, checkpoints: Sequence[int] = CHECKPOINTS) -> pd.DataFrame:
+    """
+    The mean batch return at some iterations of a study run by iterations (the figures' studies, not an equal-steps
+    one): per task, setting, algorithm and checkpoint, the seeds there, the mean across them with its 95 % bootstrap
+    interval and width, and, for the algorithms other than the reference, the mean paired difference (algorithm −
+    reference over the seeds both have, paired by seed number) with its interval.
+
+    :param data: the study's data
+    :param checkpoints: the iterations (those no run reached are left out)
+    :return: one row per task, setting, algorithm and checkpoint (no row for an equal-steps study)
+    """
+    iterations = data.iterations
+    if data.equal_timesteps is not None or not len(iterations):
+        return pd.DataFrame(columns=CHECKPOINT_COLUMNS)
+    rows = []
+    for (task, setting), group in iterations.groupby(["task", "setting"], sort=False):
+        at = {
+            (algorithm, k): runs[runs["iteration"] == k].set_index("seed")["batch_return_mean"]
+            for algorithm, runs in group.groupby("algorithm", sort=False)
+            for k in checkpoints
+        }
+        for (algorithm, k), values in at.items():
+            if not len(values):
+                continue
+            low, high = statistics.bootstrap_mean_interval(values.to_numpy())
+            row: dict[str, Any] = dict(task=task, setting=setting, algorithm=algorithm, iteration=k, seeds=len(values))
+            row.update(mean=float(values.mean()), low=float(low), high=float(high), width=float(high - low))
+            reference = at.get((data.reference, k))
+            if algorithm != data.reference and reference is not None:
+                shared = values.index.intersection(reference.index)
+                difference = (values[shared] - reference[shared]).to_numpy()
+                d_low, d_high = statistics.bootstrap_mean_interval(difference)
+                row.update(paired_seeds=len(shared), paired_difference=float(difference.mean()) if len(shared) else np.nan)
+                row.update(paired_low=float(d_low), paired_high=float(d_high))
+            rows.append(row)
+    return pd.DataFrame(rows, columns=CHECKPOINT_COLUMNS)
+
+
 def wall_table(out: Path, scan: results.Scan | None = None) -> pd.DataFrame:
     """:return: per algorithm and task: median wall-clock seconds of training per million steps, runs"""
     rows = []
@@ -507,6 +564,29 @@ def summary(
             },
         ),
     ]
+    checkpoints = tables.get("checkpoints")
+    if checkpoints is not None and len(checkpoints):
+        lines += [
+            "Mean batch return at some iterations, mean across seeds [95 % bootstrap interval], and the paired difference "
+            f"to {_algo(data.reference)} over the seeds both have (checkpoints.csv):",
+            "",
+            _markdown(
+                checkpoints,
+                {
+                    "algorithm": lambda r: _algo(r["algorithm"]),
+                    "task": lambda r: _text(r["task"]),
+                    "iteration": lambda r: r["iteration"],
+                    "seeds": lambda r: r["seeds"],
+                    "mean [95 % c.i.]": lambda r: f"{_number(r['mean'])} [{_number(r['low'])}, {_number(r['high'])}]",
+                    "width": lambda r: _number(r["width"]),
+                    f"− {_algo(data.reference)}, paired [95 % c.i.]": lambda r: (
+                        ""
+                        if pd.isna(r["paired_difference"])
+                        else f"{_number(r['paired_difference'])} [{_number(r['paired_low'])}, {_number(r['paired_high'])}]"
+                    ),
+                },
+            ),
+        ]
     wall = tables["wall_time"]
     lines += [
         "Wall-clock seconds of training per million environment steps (median over runs; one CPU a run, shared machine):",
@@ -577,6 +657,7 @@ def report(out: Path, *, original_path: Path | None = None, into: Path | None = 
         "steps_to_threshold": threshold_table(data, run_steps_to_threshold(data)),
         "aggregate": aggregate_table(data, final),
         "wall_time": wall_table(out, data.scan),
+        "checkpoints": checkpoint_table(data),
     }
     for name, table in tables.items():
         table.to_csv(into / f"{name}.csv", index=False)

@@ -192,7 +192,8 @@ def on_native_envs(entry: dict[str, Any], task: str) -> dict[str, Any]:
       :func:`fixed_rollout_envs` and ``n_steps / k`` steps each, the same samples an update.
     - An ARS entry (``n_delta``) of one environment: ``n_envs = 2 n_delta n_eval_episodes``, one sub-environment
       per episode of the candidates' evaluation (:class:`~sb3_po2pe.vector_ars.VectorARS` evaluates them side by
-      side; the same episodes, returns and update as sb3-contrib's one-after-the-other evaluation).
+      side; sb3-contrib's one-after-the-other evaluation up to the rounding of the policy's output, so the same in
+      distribution).
     - Anything else (an entry that sets ``n_envs`` > 1 itself): unchanged.
 
     :param entry: a raw zoo entry

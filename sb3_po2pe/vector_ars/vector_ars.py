@@ -10,11 +10,13 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib import ARS
-from sb3_contrib.ars.policies import ARSPolicy
+from sb3_contrib.ars.policies import ARSLinearPolicy, ARSPolicy
 from sb3_contrib.common.vec_env.async_eval import AsyncEval
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, is_vecenv_wrapped
 from torch import nn
 
@@ -43,25 +45,33 @@ class VectorARS(ARS):
     episodes, candidate after candidate, go to the sub-environments as they become free), and a step of the VecEnv
     steps all of them at once, each candidate's policy called once on the observations of its sub-environments. On
     the package's native vector envs (``n_envs = pop_size * n_eval_episodes``) the whole evaluation is then about one
-    episode's worth of vector steps. Linear policies (sb3-contrib's ``LinearPolicy`` without squashing) are applied
-    to all sub-environments in one product, in float64 on the float32 observations the policy sees, then rounded to
-    float32 and clipped: the same actions as the policy's float32 forward up to its rounding. Everything else — the
-    perturbations, the top-``n_top`` selection, the step scaled by the returns' std, ``alive_bonus_offset``, the
-    Monitor-like episode log and the logger — is ARS's, unchanged.
+    episode's worth of vector steps. sb3-contrib's own linear policies on flat observations
+    (``LinearPolicy`` without squashing) are applied to all sub-environments in one product, in float64 on the float32
+    observations the policy sees, then rounded to float32 and clipped. Everything else — the perturbations, the
+    top-``n_top`` selection, the step scaled by the returns' std, ``alive_bonus_offset``, the Monitor-like episode log
+    and the logger — is ARS's, unchanged.
 
-    What the evaluation computes is what :meth:`ARS.evaluate_candidates` computes: each candidate's return is the
-    sum of the returns of ``n_eval_episodes`` complete episodes from a reset, with the deterministic policy and the
-    action clipped (or unsquashed) as ``BasePolicy.predict`` does, the Monitor's episode return where the env is
-    Monitor-wrapped (as ``evaluate_policy`` uses it), and ``num_timesteps`` grows by the steps of those episodes
-    (tested against sb3-contrib's evaluation on a deterministic task: the same steps, and the same returns, to the
-    last bit for other policies and to float32 rounding for the linear ones). The episodes
-    start from the VecEnv's resets: the first ones from the ``reset()`` at the start of the evaluation, the others
-    from the sub-environment's automatic reset. A sub-environment without an episode to play is stepped along
-    with a zero action (clipped to the action space) and its steps are not counted; where such an idle
-    sub-environment finishes an episode, the Monitor file records it, so the candidates' own episodes of the last
-    evaluation are in :attr:`last_batch`.
+    The evaluation computes what :meth:`ARS.evaluate_candidates` computes: each candidate's return is the sum of the
+    returns of ``n_eval_episodes`` complete episodes from a reset, with the deterministic policy and the action
+    clipped (or unsquashed) as ``BasePolicy.predict`` does, the Monitor's episode return where the env is
+    Monitor-wrapped (as ``evaluate_policy`` uses it), and ``num_timesteps`` grows by the steps of those episodes; the
+    episode log and the update follow. It is the same computation up to the floating-point rounding of the policy's
+    output: a batch of rows (the product above, or several sub-environments of one candidate) rounds differently
+    from one row at a time by about 1e-7, which on a chaotic task (MuJoCo's) grows into other episodes, as another
+    seed would, so the runs are the same in distribution, not bit for bit. Tested against sb3-contrib's evaluation
+    on a deterministic, non-chaotic task: the same steps, episode log and returns (to the last bit where each
+    candidate's policy sees one row at a time). The episodes start from the VecEnv's resets: the first ones from the
+    ``reset()`` at the start of the evaluation, the others from the sub-environment's automatic reset. A
+    sub-environment without an episode to play is stepped along with a zero action (clipped to the action space)
+    and its steps are not counted; where such an idle sub-environment finishes an episode, the Monitor file records
+    it, so the candidates' own episodes of the last evaluation are in :attr:`last_batch`. The callback's
+    ``on_step`` is called once per step of the VecEnv (SB3's convention for a VecEnv; sb3-contrib's synchronous
+    evaluation calls it once per environment step), after ``num_timesteps`` has grown by the candidates' steps in it.
 
-    With ``async_eval`` (several processes), the evaluation is sb3-contrib's asynchronous one, unchanged.
+    With ``VecNormalize`` and several sub-environments the idle ones would update the normalisation statistics, so
+    that combination is refused (:class:`ValueError`); with one environment VectorARS plays the candidates one after
+    the other, as sb3-contrib does. With ``async_eval`` (several processes), the evaluation is sb3-contrib's
+    asynchronous one, unchanged.
 
     Every parameter is :class:`~sb3_contrib.ARS`'s.
     """
@@ -71,6 +81,20 @@ class VectorARS(ARS):
         #: the candidates' episodes of the last evaluation (returns and lengths, candidate after candidate)
         self.last_batch: CandidateEpisodes | None = None
         self._candidate_policies: list[ARSPolicy] = []
+        self._check_env()
+
+    def _check_env(self) -> None:
+        """Refuse VecNormalize with several sub-environments (the idle ones would update its statistics)."""
+        if self.env is not None and self._vec_normalize_env is not None and self.env.num_envs > 1:
+            raise ValueError(
+                f"env: VectorARS with VecNormalize needs n_envs=1 (got {self.env.num_envs}): sub-environments without a "
+                "candidate's episode to play would update the normalisation statistics; use one environment or "
+                "sb3-contrib's ARS"
+            )
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset)
+        self._check_env()
 
     def _policies_for(self, candidate_weights: th.Tensor) -> list[ARSPolicy]:
         """One policy per candidate (copies of :attr:`policy`, made once), holding that candidate's weights."""
@@ -94,7 +118,9 @@ class VectorARS(ARS):
         policy = policies[0]
         net = policy.action_net
         if not (
-            isinstance(policy.action_space, spaces.Box)
+            type(policy) in (ARSPolicy, ARSLinearPolicy)  # a subclass may change forward() or the features
+            and not is_image_space(policy.observation_space)  # (images are scaled by 1/255 first)
+            and isinstance(policy.action_space, spaces.Box)
             and isinstance(policy.observation_space, spaces.Box)
             and not policy.squash_output
             and isinstance(policy.features_extractor, FlattenExtractor)
