@@ -108,16 +108,16 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
         "n = 20, max_log_divergence = 300, per-decision importance sampling (rewards shifted: r - min r >= 0)",
         dict(n_episodes=20, max_log_divergence=300.0, estimator="pdis", shift_return=True),
     ),
-    "n20_threshold300_shift": (
-        "n = 20, max_log_divergence = 300, h = R - min R",
-        dict(n_episodes=20, max_log_divergence=300.0, shift_return=True),
-    ),
     "n20_threshold300_power2": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2",
         dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True),
     ),
     "n20_threshold600": ("n = 20, max_log_divergence = 600", dict(n_episodes=20, max_log_divergence=600.0)),
     "n20_threshold1000": ("n = 20, max_log_divergence = 1000", dict(n_episodes=20, max_log_divergence=1000.0)),
+    "n20_C2_threshold300_power2": (
+        "n = 20, C = 2, max_log_divergence = 300, h = (R - min R)^2",
+        dict(n_episodes=20, capacity=2, max_log_divergence=300.0, power=2.0, shift_return=True),
+    ),
     "n10_C2_threshold300_power2": (
         "n = 10, C = 2, max_log_divergence = 300, h = (R - min R)^2",
         dict(n_episodes=10, capacity=2, max_log_divergence=300.0, power=2.0, shift_return=True),
