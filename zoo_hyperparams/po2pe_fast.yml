@@ -35,7 +35,9 @@ RllabCartPole-v0:
 # reference's 88.72 is the float32 overflow threshold of the original code): the episodes are 500 steps long and
 # never end early, so log D of a useful step is larger than on the Cartpole. Screened with 5 seeds at 1M steps
 # (docs/beyond-the-thesis.md): 78 [73, 82] against 69 [43, 85] for n = 10 (one seed of five stalled at 17) and 28
-# for the reference.
+# for the reference. h = (R - min R)^2 (power 2): on the native vector env, seeds 0 and 1, 1M steps, 83 (83, 83)
+# against 81 (80, 82) with power 1, 80 reached after 591k steps against 778k; PDIS (18), a threshold of 600 (3)
+# and n = 10, C = 2 (51) were worse on seed 0.
 RllabSwimmer-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
@@ -49,7 +51,7 @@ RllabSwimmer-v5:
   penalization: true
   shift_return: true
   step_size: 1.0
-  power: 1.0
+  power: 2.0
   alpha: 2.0
   gamma: 1.0
   max_log_divergence: 300.0
