@@ -702,6 +702,8 @@ def test_peers_give_trpo_and_ppo_the_native_env_with_the_same_samples_an_update(
             n_envs = zoo_settings.fixed_rollout_envs(original["n_steps"]) if native else 1
             assert (spec.entry["n_envs"], spec.entry["n_steps"] * spec.entry["n_envs"]) == (n_envs, original["n_steps"])
             assert spec.entry["batch_size"] == original["batch_size"] and spec.entry["gamma"] == original["gamma"]
+        elif name in ("po2pe", "po2pe_fast"):  # at equal steps: one environment (no discarded episodes' steps)
+            assert spec.entry.get("n_envs", 1) == 1 == original.get("n_envs", 1)
         elif name == "ars":  # one sub-environment per candidate's episode, where the task has a native vector env
             native = task != "RllabMountainCar-v0"
             assert spec.entry["n_envs"] == (2 * original["n_delta"] * original["n_eval_episodes"] if native else 1)

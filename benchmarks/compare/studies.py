@@ -414,8 +414,8 @@ def expand(
                 entry.update(overrides)
                 if budget.smoke:
                     entry.update(algorithm.smoke_overrides)
-                if "n_envs" not in overrides:
-                    entry = zoo_settings.on_native_envs(entry, task)
+                if "n_envs" not in overrides:  # an equal-steps study keeps the episodic algorithms on one env
+                    entry = zoo_settings.on_native_envs(entry, task, episodic=budget.equal_timesteps is None)
                 entry, n_timesteps, max_iterations = budget.apply(entry)
                 for seed in chosen_seeds:
                     specs.append(

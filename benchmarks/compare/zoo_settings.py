@@ -178,16 +178,18 @@ def with_budget(entry: dict[str, Any], *, n_timesteps: int, max_iterations: int 
     return new
 
 
-def on_native_envs(entry: dict[str, Any], task: str) -> dict[str, Any]:
+def on_native_envs(entry: dict[str, Any], task: str, episodic: bool = True) -> dict[str, Any]:
     """
     A copy of an entry that runs on the task's native vector env, where the task has one
     (:func:`sb3_po2pe.common.env_util.native_vector_entry_point`) and the zoo would use it (no ``env_wrapper``); the
     entry itself otherwise.
 
-    - An episodic entry (one with ``n_episodes``: PO²PE's, POIS's, ``trpo_episodes``'s):
+    - An episodic entry (one with ``n_episodes``: PO²PE's, POIS's, ``trpo_episodes``'s), with ``episodic``:
       ``n_envs = min(n_episodes, NATIVE_ENVS_BY_TASK.get(task, NATIVE_ENVS))``. The batches are the same in
       distribution (each holds the first ``n`` episodes to begin); the steps of the episodes begun after those are
-      discarded, and counted.
+      discarded, and counted. Without ``episodic`` (the equal-steps studies, where those discarded steps would count
+      against the algorithm: ``po2pe_fast`` reached 4500 on the Cartpole after 496k steps on 5 environments against
+      120k on one, 2 seeds, docs/beyond-the-thesis.md): unchanged, one environment.
     - A fixed-rollout entry of one environment (``n_steps``: TRPO's, PPO's): ``n_envs = k`` of
       :func:`fixed_rollout_envs` and ``n_steps / k`` steps each, the same samples an update.
     - An ARS entry (``n_delta``) of one environment: ``n_envs = 2 n_delta n_eval_episodes``, one sub-environment
@@ -205,6 +207,8 @@ def on_native_envs(entry: dict[str, Any], task: str) -> dict[str, Any]:
     if entry.get("env_wrapper") or native_vector_entry_point(task) is None:
         return entry
     if "n_episodes" in entry:
+        if not episodic:
+            return entry
         new = copy.deepcopy(entry)
         new["n_envs"] = max(1, min(int(entry["n_episodes"]), NATIVE_ENVS_BY_TASK.get(task, NATIVE_ENVS)))
         return new
