@@ -414,6 +414,11 @@ def _number(value: float) -> str:
     return f"{value:,.0f}" if magnitude >= 100 else f"{value:.1f}" if magnitude >= 10 else f"{value:.2f}"
 
 
+def _interval(mean: float, low: float, high: float) -> str:
+    """``mean [low, high]`` in :func:`_number`'s format."""
+    return f"{_number(mean)} [{_number(low)}, {_number(high)}]"
+
+
 def _markdown(frame: pd.DataFrame, columns: dict[str, Any]) -> str:
     header = "| " + " | ".join(columns) + " |\n|" + "---|" * len(columns) + "\n"
     lines = ["| " + " | ".join(str(render(row)) for render in columns.values()) + " |" for _, row in frame.iterrows()]
@@ -518,7 +523,7 @@ def summary(
                 "task": lambda r: _text(r["task"]),
                 "setting": lambda r: _text(r["setting"]),
                 "seeds": lambda r: r["seeds"],
-                "final return [95 % c.i.]": lambda r: f"{_number(r['mean'])} [{_number(r['low'])}, {_number(r['high'])}]",
+                "final return [95 % c.i.]": lambda r: _interval(r["mean"], r["low"], r["high"]),
                 "width": lambda r: _number(r["width"]),
                 "width / reference": lambda r: _number(r["width_ratio"]),
             },
@@ -577,12 +582,12 @@ def summary(
                     "task": lambda r: _text(r["task"]),
                     "iteration": lambda r: r["iteration"],
                     "seeds": lambda r: r["seeds"],
-                    "mean [95 % c.i.]": lambda r: f"{_number(r['mean'])} [{_number(r['low'])}, {_number(r['high'])}]",
+                    "mean [95 % c.i.]": lambda r: _interval(r["mean"], r["low"], r["high"]),
                     "width": lambda r: _number(r["width"]),
                     f"− {_algo(data.reference)}, paired [95 % c.i.]": lambda r: (
                         ""
                         if pd.isna(r["paired_difference"])
-                        else f"{_number(r['paired_difference'])} [{_number(r['paired_low'])}, {_number(r['paired_high'])}]"
+                        else _interval(r["paired_difference"], r["paired_low"], r["paired_high"])
                     ),
                 },
             ),
