@@ -1,12 +1,14 @@
 """
 PO²PE's learning per iteration on one environment against several sub-environments (docs/beyond-the-thesis.md, "One
 environment or several"): the Cartpole with ``po2pe_fast.yml``'s entry (optionally another memory ``--capacity``),
-one ``gym.make`` env against the native vector env of ``--n-envs`` sub-environments, the same seeds; prints the mean
-batch return (over seeds) of the 10 iterations before each checkpoint.
+one ``gym.make`` env against the native vector env of ``--n-envs`` sub-environments, the same seeds, ``--iterations``
+batches each. Prints, per layout, the mean batch return over the 10 iterations before each checkpoint (mean over
+seeds with a 95 % bootstrap interval), and the two-sided Welch t-test and Mann-Whitney U test of one layout against
+the other per checkpoint (each seed's 10-iteration mean is one sample).
 
 Usage::
 
-    python benchmarks/envs_per_iteration.py --capacity 1 --seeds 0 3 11 --steps 300000
+    python benchmarks/envs_per_iteration.py --capacity 1 --iterations 150 --seeds $(seq 100 119)
 """
 
 import argparse
@@ -16,6 +18,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import torch as th
+from scipy import stats
 from stable_baselines3.common.callbacks import BaseCallback
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -24,25 +27,26 @@ from benchmarks.beyond_the_thesis import settings
 from sb3_po2pe import PO2PE, make_vec_env
 
 TASK = "RllabCartPole-v0"
-CHECKPOINTS = (25, 50, 100, 150, 200)
+CHECKPOINTS = (10, 25, 50, 100, 150, 200, 300)
 
 
 class BatchMeans(BaseCallback):
-    """The mean return of every batch."""
+    """The mean return of every batch; stops the run after ``iterations`` batches."""
 
-    def __init__(self) -> None:
+    def __init__(self, iterations: int) -> None:
         super().__init__()
+        self.iterations = iterations
         self.means: list[float] = []
 
     def _on_step(self) -> bool:
-        return True
+        return len(self.means) < self.iterations
 
     def _on_rollout_end(self) -> None:
         assert isinstance(self.model, PO2PE) and self.model.last_batch is not None
         self.means.append(float(np.mean(self.model.last_batch.episode_rewards)))
 
 
-def batch_means(n_envs: int, seed: int, steps: int, capacity: int | None) -> np.ndarray:
+def batch_means(n_envs: int, seed: int, iterations: int, capacity: int | None) -> np.ndarray:
     """The batch means of one run of the ``fast`` entry on ``n_envs`` environments (1: ``gym.make``)."""
     kwargs = settings(TASK, "fast")
     policy_kwargs = kwargs.pop("policy_kwargs")
@@ -50,26 +54,39 @@ def batch_means(n_envs: int, seed: int, steps: int, capacity: int | None) -> np.
         kwargs["capacity"] = capacity
     env = gym.make(TASK) if n_envs == 1 else make_vec_env(TASK, n_envs=n_envs, seed=seed)
     model = PO2PE("LinearPolicy", env, policy_kwargs=policy_kwargs, seed=seed, **kwargs)
-    callback = BatchMeans()
-    model.learn(steps, callback=callback)
-    return np.asarray(callback.means)
+    callback = BatchMeans(iterations)
+    model.learn(10**9, callback=callback)
+    return np.asarray(callback.means[:iterations])
+
+
+def interval(values: np.ndarray) -> str:
+    """'mean [low, high]': the mean with its 95 % bootstrap interval (percentile, 10 000 resamples, fixed seed)."""
+    result = stats.bootstrap((values,), np.mean, n_resamples=10_000, method="percentile", random_state=0)
+    low, high = result.confidence_interval
+    return f"{values.mean():.0f} [{low:.0f}, {high:.0f}]"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n-envs", type=int, default=5)
     parser.add_argument("--capacity", type=int, default=None, help="memory C (default: the entry's)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 3, 11])
-    parser.add_argument("--steps", type=int, default=300_000)
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 120)))
+    parser.add_argument("--iterations", type=int, default=150)
     args = parser.parse_args()
+    if args.iterations < CHECKPOINTS[0]:
+        parser.error(f"--iterations: at least {CHECKPOINTS[0]}, got {args.iterations}")
     th.set_num_threads(1)
-    print(f"| environments | iterations (shortest run) | mean batch return before iteration {list(CHECKPOINTS)} |")
-    print("|---|---|---|")
-    for n_envs in (1, args.n_envs):
-        curves = [batch_means(n_envs, seed, args.steps, args.capacity) for seed in args.seeds]
-        shortest = min(len(curve) for curve in curves)
-        means = [round(float(np.mean([c[k - 10 : k].mean() for c in curves]))) for k in CHECKPOINTS if k <= shortest]
-        print(f"| {n_envs} | {shortest} | {means} |", flush=True)
+    layouts = (1, args.n_envs)
+    curves = {n: np.stack([batch_means(n, seed, args.iterations, args.capacity) for seed in args.seeds]) for n in layouts}
+    checkpoints = [k for k in CHECKPOINTS if k <= args.iterations]
+    print(f"Mean batch return of the 10 iterations before each checkpoint, seeds {args.seeds}:\n")
+    print(f"| iteration | one environment | {args.n_envs} sub-environments | Welch p | Mann-Whitney p |")
+    print("|---|---|---|---|---|")
+    for k in checkpoints:
+        one, several = (curves[n][:, k - 10 : k].mean(axis=1) for n in layouts)
+        welch = stats.ttest_ind(one, several, equal_var=False).pvalue
+        mann_whitney = stats.mannwhitneyu(one, several).pvalue
+        print(f"| {k} | {interval(one)} | {interval(several)} | {welch:.2f} | {mann_whitney:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

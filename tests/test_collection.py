@@ -4,11 +4,15 @@ vectorised tasks, through NativeVecEnv with PO2PE: exact batches of the first ep
 episode statistics from the batches' episodes only.
 """
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
+from scipy import stats
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
 
-from sb3_po2pe import PO2PE
+from sb3_po2pe import PO2PE, make_vec_env
 from sb3_po2pe.common.env_util import NativeVecEnv
 from sb3_po2pe.common.memory import EpisodeCollector
 from sb3_po2pe.common.vec_env import NumpyVectorEnv
@@ -212,3 +216,66 @@ def test_batches_of_many_environments_are_unbiased(n_envs, n_episodes):
     assert all(b.n_episodes == n_episodes for b in batches)
     # "the first n to finish" would keep mostly 1-step episodes; the first n to begin are 1 step long with probability ½
     assert abs(short - 0.5) < 4 * np.sqrt(0.25 / len(lengths)), short
+
+
+class _Batches(BaseCallback):
+    """Keeps every batch; stops learn() after ``n`` of them."""
+
+    def __init__(self, n):
+        super().__init__()
+        self.n, self.batches = n, []
+
+    def _on_step(self):
+        return len(self.batches) < self.n
+
+    def _on_rollout_end(self):
+        self.batches.append(self.model.last_batch)
+
+
+def _cartpole_model(n_envs, seed, capacity=2):
+    env = gym.make("RllabCartPole-v0") if n_envs == 1 else make_vec_env("RllabCartPole-v0", n_envs=n_envs, seed=seed)
+    return PO2PE("LinearPolicy", env, n_episodes=5, capacity=capacity, seed=seed)
+
+
+def test_an_iteration_depends_on_its_batches_only_not_on_the_number_of_environments():
+    # the chain (parameters, memory) -> next parameters is the same function of the batches on 5 sub-environments
+    # and on one: 5 sub-environments' batches replayed through a one-environment model give the same parameters
+    several = _cartpole_model(5, seed=3)
+    after = []
+    train = several.train
+
+    def train_and_keep():
+        train()
+        after.append(several._behavioural_parameters())
+
+    several.train = train_and_keep  # type: ignore[method-assign]
+    recorder = _Batches(8)
+    several.learn(10**7, callback=recorder)
+    assert len(after) == 8 and np.abs(after[-1] - recorder.batches[0].parameters).max() > 1e-3  # it did learn
+
+    one = _cartpole_model(1, seed=3)
+    one.set_logger(configure(None, [""]))
+    for batch, expected in zip(recorder.batches, after, strict=True):
+        np.testing.assert_array_equal(batch.parameters, one._behavioural_parameters())
+        one._last_batch = batch
+        one._on_batch(batch)
+        one.train()
+        np.testing.assert_allclose(one._behavioural_parameters(), expected, rtol=0, atol=1e-12)
+
+
+def test_batches_of_a_learnt_policy_have_the_same_law_on_one_and_five_environments():
+    # at a fixed policy that balances for about 24 steps (from the zero policy: 9), the batches' episodes on 5
+    # sub-environments and on one are draws of the same law: mean return within 4 standard errors, lengths alike
+    returns, lengths = {}, {}
+    for n_envs in (1, 5):
+        model = _cartpole_model(n_envs, seed=1, capacity=1)
+        model._set_behavioural_parameters(np.array([-1.24, -0.14, -1.19, -1.36]))
+        model.train = lambda: None  # type: ignore[method-assign]
+        recorder = _Batches(120)
+        model.learn(10**7, callback=recorder)
+        returns[n_envs] = np.concatenate([b.episode_rewards for b in recorder.batches])
+        lengths[n_envs] = np.concatenate([b.lengths for b in recorder.batches])
+        assert len(returns[n_envs]) == 600 and np.mean(lengths[n_envs]) > 15
+    standard_error = np.sqrt(sum(r.var(ddof=1) / len(r) for r in returns.values()))
+    assert abs(returns[1].mean() - returns[5].mean()) < 4 * standard_error
+    assert stats.ks_2samp(lengths[1], lengths[5]).pvalue > 1e-3
