@@ -31,12 +31,14 @@ time per million steps.
 """
 
 import argparse
+import math
 import multiprocessing
 import os
 import time
 from typing import Any
 
 import numpy as np
+import yaml
 
 from benchmarks.compare import statistics
 
@@ -103,6 +105,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     "n5_C5_threshold300": (
         "n = 5, C = 5, max_log_divergence = 300",
         dict(n_episodes=5, capacity=5, max_log_divergence=300.0),
+    ),
+    "n5_C5_power2_threshold300": (
+        "n = 5, C = 5, h = R^2 (or (R - min R)^2 where the entry shifts), max_log_divergence = 300",
+        dict(n_episodes=5, capacity=5, power=2.0, max_log_divergence=300.0),
     ),
     "n20_threshold300_pdis": (
         "n = 20, max_log_divergence = 300, per-decision importance sampling (rewards shifted: r - min r >= 0)",
@@ -278,6 +284,85 @@ def peers_table(out: str) -> str:
     return "\n".join(lines)
 
 
+#: the algorithms of the one-glance table, in its column order; the target compares the first with the next two
+GLANCE_ALGORITHMS = ("po2pe_fast", "trpo_modern", "ppo", "ars", "po2pe")
+
+
+def target_verdict(final: Any, per_run: Any, task: str, threshold: float) -> str:
+    """
+    Issue 16's target on one task: ``po2pe_fast`` reaches ``threshold`` (the task's highest) on every seed, no later
+    (mean steps over seeds) than modern TRPO and PPO, and its final return's interval overlaps or beats theirs (its
+    upper end at least their lower end). A peer that misses the threshold on some seed counts as later.
+
+    :param final: one row per run (``algorithm``, ``task``, ``seed``, ``final_return``)
+    :param per_run: per run and threshold (``algorithm``, ``task``, ``seed``, ``threshold``, ``steps``; NaN: not reached)
+    :return: ``met``, ``met so far (<peer> not run)``, ``not met (...)`` or ``not measured``
+    """
+
+    def runs(algorithm: str) -> tuple[np.ndarray, np.ndarray]:
+        finals = final[(final["algorithm"] == algorithm) & (final["task"] == task)]["final_return"].to_numpy(dtype=float)
+        rows = per_run[(per_run["algorithm"] == algorithm) & (per_run["task"] == task) & (per_run["threshold"] == threshold)]
+        return finals, rows["steps"].to_numpy(dtype=float)
+
+    fast_finals, fast_steps = runs("po2pe_fast")
+    if not len(fast_finals):
+        return "not measured"
+    if not np.isfinite(fast_steps).all():
+        return f"not met ({threshold:g} on {int(np.isfinite(fast_steps).sum())}/{len(fast_steps)} seeds)"
+    fast_high = interval(fast_finals)[1] if len(fast_finals) > 1 else fast_finals[0]
+    missing, behind = [], []
+    for peer, label in (("trpo_modern", "TRPO"), ("ppo", "PPO")):
+        finals, steps = runs(peer)
+        if not len(finals):
+            missing.append(label)
+            continue
+        peer_steps = steps.mean() if len(steps) and np.isfinite(steps).all() else math.inf
+        peer_low = interval(finals)[0] if len(finals) > 1 else finals[0]
+        if fast_steps.mean() > peer_steps:
+            behind.append(f"{label} sooner: {peer_steps / 1e3:.0f}k against {fast_steps.mean() / 1e3:.0f}k")
+        elif fast_high < peer_low:
+            behind.append(f"{label} higher at the end")
+    if behind:
+        return "not met (" + "; ".join(behind) + ")"
+    return f"met so far ({', '.join(missing)} not run)" if missing else "met"
+
+
+def peers_glance(out: str) -> str:
+    """
+    The one-glance table of a ``peers`` study folder: per task, each algorithm's final return (mean [95 % interval],
+    seeds) and issue 16's target (:func:`target_verdict`) at the task's highest threshold.
+    """
+    from pathlib import Path
+
+    from benchmarks.compare import report as compare_report
+    from benchmarks.compare import studies
+
+    data = compare_report.load(Path(out))
+    final = compare_report.final_returns(data)
+    per_run = compare_report.run_steps_to_threshold(data)
+    with open(os.path.join(ZOO_DIR, "po2pe_fast.yml")) as file:
+        fast_entries = set(yaml.safe_load(file))
+    header = ["task", *(compare_report._algo(a) for a in GLANCE_ALGORITHMS), "po2pe_fast's target (highest threshold)"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for task in studies.RLLAB_TASKS:
+        cells = [task]
+        for algorithm in GLANCE_ALGORITHMS:
+            values = final[(final["algorithm"] == algorithm) & (final["task"] == task)]["final_return"].to_numpy(dtype=float)
+            if not len(values):
+                cells.append("–")
+                continue
+            digits = 0 if abs(values.mean()) >= 100 else 1
+            low, high = interval(values) if len(values) > 1 else (values[0], values[0])
+            cells.append(f"{values.mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}] ({len(values)})")
+        thresholds = studies.THRESHOLDS.get(task, ())
+        verdict = target_verdict(final, per_run, task, thresholds[-1]) if thresholds else "–"
+        if task not in fast_entries:
+            verdict += " (no po2pe_fast entry)"
+        cells.append(f"{thresholds[-1]:g}: {verdict}" if thresholds else verdict)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("command", choices=["run", "report", "list", "peers"])
@@ -291,7 +376,7 @@ def main() -> None:
     parser.add_argument("--native", action="store_true", help="on the task's native vector env (as benchmarks.compare)")
     args = parser.parse_args()
     if args.command == "peers":
-        print(peers_table(args.out))
+        print(peers_glance(args.out) + "\n\n" + peers_table(args.out))
         return
     if args.command == "list":
         for name, (what, _) in VARIANTS.items():

@@ -1,9 +1,11 @@
-"""The screening script of docs/beyond-the-thesis.md: its variants' settings and its native-env runs."""
+"""The screening script of docs/beyond-the-thesis.md: its variants' settings, its native-env runs, the peers' target."""
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from benchmarks import beyond_the_thesis
+from benchmarks.beyond_the_thesis import target_verdict
 
 
 def test_a_variants_policy_keywords_add_to_the_entrys() -> None:
@@ -40,3 +42,34 @@ def test_native_runs_keep_the_batches_episodes_at_the_steps_consumed(tmp_path) -
     else:
         assert np.isnan(metrics["steps_to"][0])
     assert metrics["seconds_per_million"] == pytest.approx(float(data["wall"]) / float(data["steps"]) * 1e6)
+
+
+def _frames(fast_steps, trpo_steps, fast_finals, trpo_finals, ppo=None):
+    """Synthetic per-run tables of one task (threshold 10) for ``target_verdict``."""
+    final, per_run = [], []
+    runs = {"po2pe_fast": (fast_steps, fast_finals), "trpo_modern": (trpo_steps, trpo_finals)}
+    if ppo is not None:
+        runs["ppo"] = ppo
+    for algorithm, (steps, finals) in runs.items():
+        for seed, (step, value) in enumerate(zip(steps, finals, strict=True)):
+            final.append((algorithm, "T", seed, value))
+            per_run.append((algorithm, "T", seed, 10.0, step))
+    return (
+        pd.DataFrame(final, columns=["algorithm", "task", "seed", "final_return"]),
+        pd.DataFrame(per_run, columns=["algorithm", "task", "seed", "threshold", "steps"]),
+    )
+
+
+def test_target_verdict_compares_po2pe_fast_with_trpo_and_ppo() -> None:
+    nan = float("nan")
+    verdict = lambda *args, **kwargs: target_verdict(*_frames(*args, **kwargs), "T", 10.0)  # noqa: E731
+    # sooner on every seed, overlapping ends: met so far without PPO, met with a slower PPO
+    assert verdict([1e5, 2e5, 3e5], [2e5, 3e5, 4e5], [10, 11, 12], [11, 12, 13]) == "met so far (PPO not run)"
+    assert verdict([1e5, 2e5], [2e5, 3e5], [10, 11], [11, 12], ppo=([5e5, nan], [9, 9])) == "met"
+    # a peer that misses the threshold on one seed counts as later
+    assert verdict([4e5, 5e5], [1e5, nan], [10, 11], [10, 11]) == "met so far (PPO not run)"
+    # later on average, or below the peer's interval at the end, or short of the threshold itself
+    assert verdict([3e5, 4e5], [1e5, 2e5], [10, 11], [10, 11]).startswith("not met (TRPO sooner: 150k against 350k")
+    assert verdict([1e5, 2e5], [2e5, 3e5], [1, 2], [50, 51]) == "not met (TRPO higher at the end)"
+    assert verdict([1e5, nan], [2e5, 3e5], [10, 11], [10, 11]) == "not met (10 on 1/2 seeds)"
+    assert target_verdict(*_frames([], [1e5], [], [10]), "T", 10.0) == "not measured"
