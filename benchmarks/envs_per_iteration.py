@@ -9,6 +9,9 @@ the other per checkpoint (each seed's 10-iteration mean is one sample).
 Usage::
 
     python benchmarks/envs_per_iteration.py --capacity 1 --iterations 150 --seeds $(seq 100 119)
+
+(Sub-environment ``i`` of seed ``s`` is seeded ``s + i``: seeds spaced by at least ``--n-envs``, e.g. ``$(seq 100 5
+195)``, keep the runs' environment streams apart.)
 """
 
 import argparse
@@ -72,14 +75,27 @@ def main() -> None:
     parser.add_argument("--capacity", type=int, default=None, help="memory C (default: the entry's)")
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 120)))
     parser.add_argument("--iterations", type=int, default=150)
+    parser.add_argument("--save", default=None, help="an .npz file that keeps every run's batch means as it ends")
     args = parser.parse_args()
     if args.iterations < CHECKPOINTS[0]:
         parser.error(f"--iterations: at least {CHECKPOINTS[0]}, got {args.iterations}")
+    if args.n_envs < 2:
+        parser.error(f"--n-envs: at least 2 (compared with one environment), got {args.n_envs}")
     th.set_num_threads(1)
     layouts = (1, args.n_envs)
-    curves = {n: np.stack([batch_means(n, seed, args.iterations, args.capacity) for seed in args.seeds]) for n in layouts}
+    curves: dict[int, np.ndarray] = {}
+    done: dict[str, np.ndarray] = {}
+    for n in layouts:
+        runs = []
+        for seed in args.seeds:
+            runs.append(batch_means(n, seed, args.iterations, args.capacity))
+            done[f"envs{n}_seed{seed}"] = runs[-1]
+            print(f"{n} env(s), seed {seed}: last 10 batches {runs[-1][-10:].mean():.0f}", file=sys.stderr, flush=True)
+            if args.save:
+                np.savez(args.save, **done)  # type: ignore[arg-type]
+        curves[n] = np.stack(runs)
     checkpoints = [k for k in CHECKPOINTS if k <= args.iterations]
-    print(f"Mean batch return of the 10 iterations before each checkpoint, seeds {args.seeds}:\n")
+    print(f"Mean batch return of the 10 iterations up to each checkpoint (included), seeds {args.seeds}:\n")
     print(f"| iteration | one environment | {args.n_envs} sub-environments | Welch p | Mann-Whitney p |")
     print("|---|---|---|---|---|")
     for k in checkpoints:

@@ -4,6 +4,8 @@ vectorised tasks, through NativeVecEnv with PO2PE: exact batches of the first ep
 episode statistics from the batches' episodes only.
 """
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -263,12 +265,13 @@ def test_an_iteration_depends_on_its_batches_only_not_on_the_number_of_environme
         np.testing.assert_allclose(one._behavioural_parameters(), expected, rtol=0, atol=1e-12)
 
 
-def test_batches_of_a_learnt_policy_have_the_same_law_on_one_and_five_environments():
-    # at a fixed policy that balances for about 24 steps (from the zero policy: 9), the batches' episodes on 5
-    # sub-environments and on one are draws of the same law: mean return within 4 standard errors, lengths alike
+def test_batches_of_a_trained_policy_show_no_difference_in_law_on_one_and_five_environments():
+    # at a fixed, slightly trained policy that balances for about 24 steps (from the zero policy: 9), the batches'
+    # episodes on 5 sub-environments and on one show no difference in law: mean return within 4 standard errors,
+    # lengths by a KS test (other seeds for the two layouts: sub-environment i of seed s is seeded s + i)
     returns, lengths = {}, {}
-    for n_envs in (1, 5):
-        model = _cartpole_model(n_envs, seed=1, capacity=1)
+    for n_envs, seed in ((1, 1), (5, 7)):
+        model = _cartpole_model(n_envs, seed=seed, capacity=1)
         model._set_behavioural_parameters(np.array([-1.24, -0.14, -1.19, -1.36]))
         model.train = lambda: None  # type: ignore[method-assign]
         recorder = _Batches(120)
@@ -279,3 +282,46 @@ def test_batches_of_a_learnt_policy_have_the_same_law_on_one_and_five_environmen
     standard_error = np.sqrt(sum(r.var(ddof=1) / len(r) for r in returns.values()))
     assert abs(returns[1].mean() - returns[5].mean()) < 4 * standard_error
     assert stats.ks_2samp(lengths[1], lengths[5]).pvalue > 1e-3
+
+
+def _episodes_reordered(batch, order):
+    """The batch with its episodes in ``order`` (the steps of each episode kept together and in time order)."""
+    starts = np.r_[0, np.cumsum(batch.lengths)[:-1]]
+    steps = np.concatenate([np.arange(starts[k], starts[k] + batch.lengths[k]) for k in order])
+    return dataclasses.replace(
+        batch,
+        observations=batch.observations[steps],
+        actions=batch.actions[steps],
+        episode_index=np.repeat(np.arange(len(order)), batch.lengths[order]),
+        returns=batch.returns[order],
+        episode_rewards=batch.episode_rewards[order],
+        lengths=batch.lengths[order],
+        rewards=batch.rewards[steps],
+    )
+
+
+@pytest.mark.parametrize("estimator", ["is", "pdis"])
+def test_an_update_does_not_depend_on_the_order_of_a_batchs_episodes(estimator):
+    # on several environments a batch's episodes come in the order they finished (roughly by length), on one in the
+    # order they were played: one update from the same state, on a batch and on its episodes reversed, is the same
+    # up to rounding
+    models = []
+    for reverse in (False, True):
+        model = PO2PE("LinearPolicy", gym.make("RllabCartPole-v0"), n_episodes=5, capacity=2, seed=4, estimator=estimator)
+        recorder = _Batches(3)
+        model.train = lambda: None  # type: ignore[method-assign]
+        model.learn(10**7, callback=recorder)  # fills the memory (2 batches) without updating
+        newest = recorder.batches[-1]
+        assert model.memory.batches[-1] is newest and len(set(newest.lengths.tolist())) > 1
+        if reverse:
+            model.memory.clear()
+            model.memory.add(recorder.batches[-2])
+            model.memory.add(_episodes_reordered(newest, np.arange(newest.n_episodes)[::-1]))
+        model._last_batch = model.memory.batches[-1]
+        model.set_logger(configure(None, [""]))
+        type(model).train(model)
+        models.append(model)
+    start = models[0].memory.batches[-1].parameters
+    moved, reordered = (m._behavioural_parameters() for m in models)
+    assert np.abs(moved - start).max() > 1e-3  # the update did move
+    np.testing.assert_allclose(reordered, moved, rtol=1e-9, atol=1e-12)

@@ -189,8 +189,8 @@ def on_native_envs(entry: dict[str, Any], task: str, episodic: bool = True) -> d
       distribution (each holds the first ``n`` episodes to begin); the steps of the episodes begun after those are
       discarded, and counted. Without ``episodic`` (the equal-steps studies, where those discarded steps would count
       against the algorithm: ``po2pe_fast`` reached 4500 on the Cartpole after 496k steps on 5 environments against
-      120k on one, 2 seeds; per iteration the two learn alike, 20 seeds, docs/beyond-the-thesis.md): unchanged,
-      one environment.
+      120k on one, 2 seeds; per iteration no difference was detected over 150 iterations and 20 seeds,
+      docs/beyond-the-thesis.md): unchanged, one environment.
     - A fixed-rollout entry of one environment (``n_steps``: TRPO's, PPO's): ``n_envs = k`` of
       :func:`fixed_rollout_envs` and ``n_steps / k`` steps each, the same samples an update.
     - An ARS entry (``n_delta``) of one environment: ``n_envs = 2 n_delta n_eval_episodes``, one sub-environment
