@@ -31,6 +31,27 @@ RllabCartPole-v0:
   alpha: 2.0
   gamma: 1.0
 
+# Table B.3 (Mountain Car) with n = 5 episodes a batch, a memory of C = 5 batches and h = (R - min R)^2 (power 2;
+# the table's shift kept: the returns are negative). Screened on one environment at 1M steps, seeds 0 and 1
+# (docs/beyond-the-thesis.md): -59 (-59, -58), -70 reached after 89k steps, against -62 (-64, -59) and 199k with
+# h = R - min R, and -72.7 [-92.3, -60.9] for the reference (seeds 0, 3, 11, peers).
+RllabMountainCar-v0:
+  n_timesteps: !!float 1e6
+  policy: "LinearPolicy"
+  policy_kwargs: "dict(log_std_init=-1.0)"
+  n_envs: 1
+  n_episodes: 5
+  delta: 0.9
+  capacity: 5
+  inner_iterations: 1
+  max_offline_iterations: 10
+  penalization: true
+  shift_return: true
+  step_size: 2.0
+  power: 2.0
+  alpha: 2.0
+  gamma: 1.0
+
 # Table B.4 (Swimmer) with n = 20 episodes a batch and a trust region of max_log_divergence = 300 (the
 # reference's 88.72 is the float32 overflow threshold of the original code): the episodes are 500 steps long and
 # never end early, so log D of a useful step is larger than on the Cartpole. Screened with 5 seeds at 1M steps
