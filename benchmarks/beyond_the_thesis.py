@@ -110,6 +110,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
         "n = 5, C = 5, h = R^2 (or (R - min R)^2 where the entry shifts), max_log_divergence = 300",
         dict(n_episodes=5, capacity=5, power=2.0, max_log_divergence=300.0),
     ),
+    "n5_C5_power2_threshold1000": (
+        "n = 5, C = 5, h = R^2 (or (R - min R)^2 where the entry shifts), max_log_divergence = 1000",
+        dict(n_episodes=5, capacity=5, power=2.0, max_log_divergence=1000.0),
+    ),
     "n20_threshold300_pdis": (
         "n = 20, max_log_divergence = 300, per-decision importance sampling (rewards shifted: r - min r >= 0)",
         dict(n_episodes=20, max_log_divergence=300.0, estimator="pdis", shift_return=True),
