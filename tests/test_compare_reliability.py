@@ -217,6 +217,66 @@ def test_a_publish_that_would_drop_published_runs_is_refused_unless_replace(tmp_
     assert pd.read_csv(published / "final_return_per_run.csv")["seed"].tolist() == [0]
 
 
+def test_a_published_study_holds_its_runs_and_restore_resumes_from_them(tmp_path: Path, repository: Path) -> None:
+    out = study_folder(tmp_path / "study")
+    (results.run_folder(out, SPECS[3].run_id) / "iterations.csv").write_text("damaged\n")  # left out, not archived
+    assert publish(out) == 0
+    published = repository / "benchmarks" / "studies" / "fig5.1"
+    # the published folder is a study folder holding the three runs it reports, without their train.log
+    scan = results.scan_runs(published)
+    assert sorted(scan.finished) == sorted(s.run_id for s in SPECS[:3]) and not scan.damaged
+    assert not list(published.rglob("train.log"))
+    assert json.loads((published / "study.json").read_text()) == json.loads((out / "study.json").read_text())
+    again = report.report(published, into=tmp_path / "again")
+    pd.testing.assert_frame_equal(
+        pd.read_csv(again / "final_return_per_run.csv"), pd.read_csv(published / "final_return_per_run.csv")
+    )
+    # the run folder is lost (a new machine): restore, and 'run' finds the three runs finished, only the fourth to do
+    fresh = tmp_path / "fresh"
+    assert cli.main(["restore", str(published), "--out", str(fresh)]) == 0
+    outcome = execution.Outcome()
+    assert [s.run_id for s in execution._unfinished(SPECS, fresh, outcome, "test", sys.stderr)] == [SPECS[3].run_id]
+    assert sorted(outcome.skipped) == sorted(s.run_id for s in SPECS[:3]) and not outcome.stale
+    assert (fresh / "iterations.csv").is_file() and (fresh / "episodes.csv.gz").is_file()
+    # restoring again copies nothing and keeps what is there
+    before = snapshot(fresh / "runs")
+    assert results.copy_runs(published, fresh) == []
+    assert snapshot(fresh / "runs") == before
+
+
+def test_restore_refuses_another_study_before_writing(tmp_path: Path, repository: Path) -> None:
+    out = study_folder(tmp_path / "study")
+    other = tmp_path / "other"
+    other.mkdir()
+    write_record(other, SPECS, budget="thesis")
+    before = snapshot(other)
+    assert cli.main(["restore", str(out), "--out", str(other)]) == 2
+    assert snapshot(other) == before
+    with pytest.raises(ValueError, match="not a study folder"):
+        results.copy_runs(tmp_path / "nothing", other)
+    with pytest.raises(ValueError, match=r"holds the study 'fig5.1' at budget 'thesis'"):
+        report.report(out, into=other, archive=True)
+    assert snapshot(other) == before
+
+
+def test_a_refused_publish_names_the_restore_that_makes_it_go_through(tmp_path: Path, repository: Path) -> None:
+    assert publish(study_folder(tmp_path / "study")) == 0
+    published = repository / "benchmarks" / "studies" / "fig5.1"
+    other = tmp_path / "other"  # a new folder that ran one more seed, without the published runs
+    other.mkdir()
+    results.write_run(other, spec("po2pe", 2), run_result("po2pe", 2), 1)
+    write_record(other, [spec("po2pe", 2)])
+    with pytest.raises(ValueError) as refused:
+        publish(other)
+    restore = re.search(r"\((python -m benchmarks\.compare restore [^)]*)\)", str(refused.value))
+    assert restore is not None
+    argv = restore.group(1).split()[3:]
+    assert argv == ["restore", str(published), "--out", str(other)]
+    assert cli.main(argv) == 0
+    assert publish(other) == 0
+    assert sorted(pd.read_csv(published / "final_return_per_run.csv")["seed"]) == [0, 0, 1, 1, 2]
+
+
 # -------------------------------------------------------------------------------------------------
 # 4. One writer per study folder; a staging folder per writer
 # -------------------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@
         --budget short --out runs/grid
     python -m benchmarks.compare run fig5.1 --budget thesis --out runs/fig5.1-thesis --address ray://head:10001
     python -m benchmarks.compare report runs/fig5.1 [--publish]
+    python -m benchmarks.compare restore benchmarks/studies/fig5.1 --out runs/fig5.1
     python -m benchmarks.compare cost runs/fig5.1 runs/fig5.6 --cores 1 16 64
 
 See ``docs/compare.md``.
@@ -77,6 +78,12 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --publish: publish even if the published report holds runs this folder does not (they are dropped)",
     )
+    restore = commands.add_parser(
+        "restore",
+        help="copy the runs of a published study (or any study folder) into a study folder, to resume or extend it",
+    )
+    restore.add_argument("source", type=Path, help="a published study (benchmarks/studies/<study>/) or a study folder")
+    restore.add_argument("--out", required=True, type=Path, help="the study folder that receives the runs")
     cost = commands.add_parser("cost", help="what study folders cost: measured runs, missing runs, hours on K cores")
     cost.add_argument("outs", type=Path, nargs="+", help="study folders")
     cost.add_argument("--cores", type=int, nargs="+", default=[1, 16, 64], help="machine or cluster sizes (default 1 16 64)")
@@ -196,6 +203,19 @@ def run_command(args: argparse.Namespace, argv: Sequence[str]) -> int:
     return 1 if outcome.failed else 0
 
 
+def restore_command(source: Path, out: Path) -> int:
+    """``python -m benchmarks.compare restore``: the finished runs of ``source`` copied into ``out``."""
+    from benchmarks.compare import results
+
+    results.check_destination(source, out)  # before anything is written
+    with results.study_lock(out, command_line(["restore", str(source), "--out", str(out)])):
+        copied = results.copy_runs(source, out)
+        results.write_tables(out)
+    kept = len(results.scan_runs(out).finished) - len(copied)
+    print(f"restored {len(copied)} runs from {source} into {out} ({kept} already there, kept)", file=sys.stderr)
+    return 0
+
+
 def list_command() -> int:
     print("studies:")
     for study in studies.STUDIES.values():
@@ -225,6 +245,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 check_integer("--cores", cores, 1)
             print(cost.cost_table(args.outs, args.cores))
             return 0
+        if args.command == "restore":
+            return restore_command(args.source, args.out)
         from benchmarks.compare import report
 
         return report.report_command(

@@ -43,6 +43,7 @@ REPOSITORY = Path(__file__).resolve().parents[2]
 PUBLISHED = REPOSITORY / "benchmarks" / "studies"
 RESULTS_MD = REPOSITORY / "benchmarks" / "RESULTS.md"
 REFERENCE = "po2pe"
+RESTORE = "python -m benchmarks.compare restore"
 CURVE_POINTS = 200
 CURVE_RESAMPLES = 2000
 
@@ -641,7 +642,14 @@ def update_results_md(path: Path = RESULTS_MD, folder: Path = PUBLISHED) -> None
     results.write_atomically(path, text)
 
 
-def report(out: Path, *, original_path: Path | None = None, into: Path | None = None, machine: str | None = None) -> Path:
+def report(
+    out: Path,
+    *,
+    original_path: Path | None = None,
+    into: Path | None = None,
+    machine: str | None = None,
+    archive: bool = False,
+) -> Path:
     """
     Write a study's figures and tables.
 
@@ -649,12 +657,17 @@ def report(out: Path, *, original_path: Path | None = None, into: Path | None = 
     :param original_path: the authors' logs
     :param into: where to write (default: ``out/report``)
     :param machine: the machine's description for the summary (default: the CPU count recorded by ``run``)
+    :param archive: also copy ``study.json`` and the finished runs the report is made of into ``into``
+        (:func:`benchmarks.compare.results.copy_runs`): the folder written is then itself a study folder, which
+        ``report`` can read again and ``restore`` can copy back into a study folder to resume or extend it
     :return: the folder written
     """
     data = load(out, original_path)
     if not len(data.episodes):
         raise ValueError(f"out: {out} has no finished run yet")
     into = Path(into) if into is not None else Path(out) / "report"
+    if archive:
+        results.check_destination(out, into)  # before anything is written
     into.mkdir(parents=True, exist_ok=True)
     final = final_returns(data)
     tables = {
@@ -670,6 +683,8 @@ def report(out: Path, *, original_path: Path | None = None, into: Path | None = 
     pngs = figures(data, into)
     machine = machine or data.record.get("machine") or f"{os.cpu_count()} CPU cores"
     (into / "summary.md").write_text(summary(data, out, tables, pngs, "", machine) + "\n")
+    if archive and Path(into).resolve() != Path(out).resolve():
+        results.copy_runs(out, into, data.scan.finished)
     return into
 
 
@@ -746,13 +761,14 @@ def publish_study(out: Path, *, original_path: Path | None = None, machine: str 
         listed = ", ".join(dropped[:8]) + (f" and {len(dropped) - 8} more" if len(dropped) > 8 else "")
         raise ValueError(
             f"--publish: {destination} holds {len(dropped)} runs that {out} does not ({listed}); publishing would drop "
-            "them. Copy their run folders into this study folder, publish elsewhere (--into), or pass --replace"
+            f"them. Copy them into this study folder first ({RESTORE} {destination} --out {out}), publish "
+            "elsewhere (--into), or pass --replace"
         )
     PUBLISHED.mkdir(parents=True, exist_ok=True)
     with results.study_lock(PUBLISHED, f"report {out} --publish"):
         staging = Path(tempfile.mkdtemp(prefix=f".{destination.name}.", suffix=".partial", dir=PUBLISHED))
         try:
-            report(out, original_path=original_path, into=staging, machine=machine)
+            report(out, original_path=original_path, into=staging, machine=machine, archive=True)
         except BaseException:
             shutil.rmtree(staging, ignore_errors=True)  # only this report's own partial files
             raise
@@ -803,7 +819,7 @@ def report_command(
         folder = publish_study(out, original_path=original_logs, machine=machine, replace=replace)
         print(f"published {folder} and regenerated the comparisons' section of {RESULTS_MD}", file=sys.stderr)
     else:
-        folder = report(out, original_path=original_logs, into=into, machine=machine)
+        folder = report(out, original_path=original_logs, into=into, machine=machine, archive=into is not None)
         print(f"report written to {folder}", file=sys.stderr)
     for run_id, problem in results.scan_runs(out).damaged.items():
         print(f"warning: {run_id} is damaged, left out of the report: {problem}", file=sys.stderr)

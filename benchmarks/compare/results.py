@@ -529,6 +529,70 @@ def write_run(out: Path, spec: RunSpec, result: RunResult, attempts: int) -> Pat
     return final
 
 
+#: what a copy of a run holds: the files ``info.json`` records, and ``info.json`` (not ``train.log``, which can be
+#: large and is not needed for a report)
+COPIED_FILES = (*CHECKED_FILES, "info.json")
+
+
+def check_destination(source: Path, destination: Path) -> None:
+    """
+    :param source: a study folder
+    :param destination: a folder to copy its runs into
+    :raises ValueError: when the source is not a study folder, or the destination holds another study or budget
+    """
+    record = read_record(source)
+    if (Path(destination) / "study.json").is_file():
+        other = read_record(destination)
+        if (other["study"], other["budget"]) != (record["study"], record["budget"]):
+            raise ValueError(
+                f"{destination} holds the study {other['study']!r} at budget {other['budget']!r}, not "
+                f"{record['study']!r} at {record['budget']!r} as {source}; use another folder"
+            )
+
+
+def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = None) -> list[str]:
+    """
+    Copy finished runs from one study folder into another, with ``study.json`` if the destination has none: each run
+    through a staging folder renamed into place, so that a copy that fails leaves nothing half-written. Runs already
+    finished in the destination are kept as they are; damaged runs of the source are not copied.
+
+    :param source: the study folder holding the runs
+    :param destination: the study folder receiving them (created if needed)
+    :param run_ids: only these runs (default: every finished run of the source)
+    :return: the runs copied, sorted
+    :raises ValueError: when the source is not a study folder, or its ``study.json`` holds another study or budget
+        than the destination's
+    """
+    check_destination(source, destination)
+    destination = Path(destination)
+    scan = scan_runs(source)
+    wanted = sorted(scan.finished if run_ids is None else set(run_ids) & set(scan.finished))
+    present = scan_runs(destination).finished if destination.is_dir() else {}
+    copied = []
+    _mkdir(destination / RUNS)
+    if not (destination / "study.json").is_file():
+        write_atomically(destination / "study.json", (Path(source) / "study.json").read_text())
+    for run_id in wanted:
+        if run_id in present:
+            continue
+        final = run_folder(destination, run_id)
+        if final.exists():  # a damaged folder of the destination: set aside, never deleted
+            aside = Path(destination) / DAMAGED / f"{run_id}.{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
+            os.replace(final, Path(tempfile.mkdtemp(prefix=aside.name + ".", dir=_mkdir(aside.parent))))
+        staging = Path(tempfile.mkdtemp(prefix=f".{run_id}.", suffix=".partial", dir=final.parent))
+        try:
+            for name in COPIED_FILES:
+                shutil.copy2(run_folder(source, run_id) / name, staging / name)
+            if not check_run(staging).finished:  # pragma: no cover - the source was checked just before
+                raise ValueError(f"{run_folder(source, run_id)}: changed while it was copied")
+            os.replace(staging, final)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        copied.append(run_id)
+    return copied
+
+
 def _mkdir(folder: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     return folder
