@@ -277,6 +277,97 @@ def test_a_refused_publish_names_the_restore_that_makes_it_go_through(tmp_path: 
     assert sorted(pd.read_csv(published / "final_return_per_run.csv")["seed"]) == [0, 0, 1, 1, 2]
 
 
+def test_the_runs_a_published_study_holds_are_not_git_ignored() -> None:
+    if not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout (the sdist)")
+    run_file = "benchmarks/studies/fig5.1/runs/po2pe__RllabCartPole-v0__zoo__seed0/info.json"
+    nested = "benchmarks/studies/peers/six-tasks/runs/x/episodes.csv.gz"
+    for path in (run_file, nested):
+        assert subprocess.run(["git", "check-ignore", "-q", path], cwd=ROOT).returncode == 1, path
+    for path in ("benchmarks/studies/fig5.1/.lock", "benchmarks/studies/fig5.1/runs/.x.1a2b.partial/info.json", "runs/x"):
+        assert subprocess.run(["git", "check-ignore", "-q", path], cwd=ROOT).returncode == 0, path
+
+
+def test_a_publish_at_another_budget_is_refused_unless_replace(tmp_path: Path, repository: Path) -> None:
+    assert publish(study_folder(tmp_path / "study")) == 0
+    before = snapshot(repository)
+    other = tmp_path / "other"
+    other.mkdir()
+    for s in SPECS:
+        results.write_run(other, s, run_result(s.algorithm, s.seed), 1)
+    write_record(other, SPECS, budget="thesis")
+    with pytest.raises(ValueError, match=r"--publish: .* holds the study 'fig5.1' at budget 'short'.*--replace"):
+        publish(other)
+    assert snapshot(repository) == before
+    assert report.report_command(other, original_logs=None, into=None, publish=True, replace=True) == 0
+    assert json.loads((repository / "benchmarks" / "studies" / "fig5.1" / "study.json").read_text())["budget"] == "thesis"
+
+
+def test_reports_published_inside_a_published_folder_are_kept(tmp_path: Path, repository: Path) -> None:
+    out = study_folder(tmp_path / "study")
+    assert publish(out) == 0
+    published = repository / "benchmarks" / "studies" / "fig5.1"
+    nested = published / "six-tasks"
+    assert report.report_command(out, original_logs=None, into=nested, publish=False) == 0
+    kept = snapshot(nested)
+    assert any(name.startswith("runs/") for name in kept)
+    assert publish(out) == 0  # the parent again: its nested report, runs included, is still there, unchanged
+    assert snapshot(nested) == kept
+
+
+def test_report_into_refuses_the_runs_folder_and_a_folder_in_use(tmp_path: Path) -> None:
+    out = study_folder(tmp_path / "study")
+    before = snapshot(out)
+    for into in (out / "runs", out / "runs" / "x", tmp_path):
+        with pytest.raises(ValueError, match="--into"):
+            report.report(out, into=into, archive=True)
+    assert snapshot(out) == before
+    into = tmp_path / "into"
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import time\nfrom benchmarks.compare import results\n"
+            f"with results.study_lock({str(into)!r}, 'run fig5.1'):\n    print('held', flush=True)\n    time.sleep(60)\n",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        with pytest.raises(ValueError, match="in use"):
+            report.report_command(out, original_logs=None, into=into, publish=False)
+        assert sorted(p.name for p in into.iterdir()) == [".lock"]
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_the_record_describes_every_command_and_restore_into_the_folder(tmp_path: Path) -> None:
+    out = tmp_path / "study"
+    study = studies.get("peers")
+    first, _ = studies.expand(study, "smoke", seeds=[0], tasks=["RllabCartPole-v0"], algos=["po2pe"])
+    second, _ = studies.expand(study, "smoke", seeds=[3], tasks=["RllabSwimmer-v5"], algos=["ars"])
+    cli.prepare_folder(out, study, "smoke", first, [], "first")
+    cli.prepare_folder(out, study, "smoke", second, [], "second")
+    record = results.read_record(out)
+    assert record["tasks"] == ["RllabCartPole-v0", "RllabSwimmer-v5"] and record["algorithms"] == ["po2pe", "ars"]
+    assert record["seeds"] == [0, 3] and record["command"] == "second"
+    assert record["runs"] == [s.run_id for s in [*first, *second]]
+    assert record["fingerprints"] == {s.run_id: s.fingerprint() for s in [*first, *second]}
+    # restoring a folder of other tasks into it: the record then describes both
+    source = study_folder(tmp_path / "source")
+    write_record(source, SPECS, study="peers", budget="smoke")
+    (results.run_folder(source, SPECS[3].run_id) / "conf.yml").write_text("edited\n")  # damaged: not copied
+    assert sorted(results.copy_runs(source, out)) == sorted(s.run_id for s in SPECS[:3])
+    assert not results.run_folder(out, SPECS[3].run_id).exists()
+    merged = results.read_record(out)
+    assert merged["tasks"] == ["RllabCartPole-v0", "RllabSwimmer-v5"] and sorted(merged["seeds"]) == [0, 1, 3]
+    assert set(merged["runs"]) == {s.run_id for s in [*first, *second, *SPECS]}
+
+
 # -------------------------------------------------------------------------------------------------
 # 4. One writer per study folder; a staging folder per writer
 # -------------------------------------------------------------------------------------------------

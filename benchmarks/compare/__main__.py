@@ -104,13 +104,16 @@ def prepare_folder(
     out: Path, study: studies.Study, budget: str, specs: Sequence[studies.RunSpec], unavailable: Sequence[Any], command: str
 ) -> None:
     """
-    Create (or check) a study folder: one folder holds one study at one budget.
+    Create (or check) a study folder: one folder holds one study at one budget. The record describes every command
+    run into the folder: the tasks, algorithms, settings, seeds and runs of the earlier ones are kept beside this
+    one's (the last command is the one recorded).
 
     :raises ValueError: when the folder holds another study or budget
     """
     from benchmarks.compare import results
 
     path = out / "study.json"
+    previous: dict[str, Any] = {}
     if path.is_file():
         previous = results.read_record(out)
         if (previous.get("study"), previous.get("budget")) != (study.name, budget):
@@ -136,6 +139,8 @@ def prepare_folder(
         "fingerprints": {spec.run_id: spec.fingerprint() for spec in specs},
         "unavailable": [vars(cell) for cell in unavailable],
     }
+    if previous:  # the folder's earlier commands (other tasks, algorithms, seeds; restored runs) stay described
+        record = results.merge_records(previous, record)
     results.write_atomically(path, json.dumps(record, indent=1))
 
 
@@ -211,7 +216,7 @@ def restore_command(source: Path, out: Path) -> int:
     with results.study_lock(out, command_line(["restore", str(source), "--out", str(out)])):
         copied = results.copy_runs(source, out)
         results.write_tables(out)
-    kept = len(results.scan_runs(out).finished) - len(copied)
+    kept = len(set(results.scan_runs(source).finished) - set(copied))
     print(f"restored {len(copied)} runs from {source} into {out} ({kept} already there, kept)", file=sys.stderr)
     return 0
 

@@ -642,6 +642,17 @@ def update_results_md(path: Path = RESULTS_MD, folder: Path = PUBLISHED) -> None
     results.write_atomically(path, text)
 
 
+def _check_into(out: Path, into: Path) -> None:
+    """
+    :raises ValueError: when ``into`` lies in the study folder's runs, or holds the study folder
+    """
+    study, target = out.resolve(), into.resolve()
+    if target.is_relative_to(study / results.RUNS):
+        raise ValueError(f"--into: {into} is inside the runs of {out}; give a folder outside {out / results.RUNS}")
+    if target != study and study.is_relative_to(target):
+        raise ValueError(f"--into: {into} holds the study folder {out}; give a folder of its own")
+
+
 def report(
     out: Path,
     *,
@@ -666,6 +677,7 @@ def report(
     if not len(data.episodes):
         raise ValueError(f"out: {out} has no finished run yet")
     into = Path(into) if into is not None else Path(out) / "report"
+    _check_into(Path(out), into)
     if archive:
         results.check_destination(out, into)  # before anything is written
     into.mkdir(parents=True, exist_ok=True)
@@ -708,6 +720,14 @@ def published_folder(record: dict[str, Any], out: Path) -> Path:
     return folder
 
 
+def _nested_reports(folder: Path) -> list[Path]:
+    """The folders of a published study's folder that are not its own (its ``runs/``, staging folders): other
+    reports published inside it with ``--into`` (``benchmarks/studies/peers/six-tasks-2026-12-17``)."""
+    if not folder.is_dir():
+        return []
+    return sorted(c for c in folder.iterdir() if c.is_dir() and c.name != results.RUNS and not c.name.startswith("."))
+
+
 def _swap_in(staging: Path, destination: Path) -> None:
     """Put the complete folder ``staging`` in the place of ``destination``; the old one is removed only after."""
     previous = None
@@ -744,8 +764,8 @@ def publish_study(out: Path, *, original_path: Path | None = None, machine: str 
     Write a named study's report into ``benchmarks/studies/<study>/`` and regenerate the comparisons' section of
     ``benchmarks/RESULTS.md``. The report is built in a staging folder of ``benchmarks/studies`` and swapped in once
     complete: a report that fails leaves the published files and ``RESULTS.md`` as they were. A report that would
-    drop runs the published one holds (another folder with fewer tasks, algorithms or seeds) is refused unless
-    ``replace``.
+    drop runs the published one holds (another folder with fewer tasks, algorithms or seeds), or replace a published
+    study at another budget, is refused unless ``replace``. Reports published inside its folder (``--into``) are kept.
 
     :param out: the study folder
     :param original_path: the authors' logs
@@ -756,6 +776,11 @@ def publish_study(out: Path, *, original_path: Path | None = None, machine: str 
     """
     record = results.read_record(out)
     destination = published_folder(record, out)
+    if not replace and (destination / "study.json").is_file():
+        try:
+            results.check_destination(out, destination)
+        except ValueError as error:
+            raise ValueError(f"--publish: {error} (pass --replace to replace it)") from None
     dropped = dropped_runs(out, destination)
     if dropped and not replace:
         listed = ", ".join(dropped[:8]) + (f" and {len(dropped) - 8} more" if len(dropped) > 8 else "")
@@ -769,6 +794,8 @@ def publish_study(out: Path, *, original_path: Path | None = None, machine: str 
         staging = Path(tempfile.mkdtemp(prefix=f".{destination.name}.", suffix=".partial", dir=PUBLISHED))
         try:
             report(out, original_path=original_path, into=staging, machine=machine, archive=True)
+            for nested in _nested_reports(destination):  # other reports published inside this one's folder: kept
+                shutil.copytree(nested, staging / nested.name)
         except BaseException:
             shutil.rmtree(staging, ignore_errors=True)  # only this report's own partial files
             raise
@@ -819,7 +846,11 @@ def report_command(
         folder = publish_study(out, original_path=original_logs, machine=machine, replace=replace)
         print(f"published {folder} and regenerated the comparisons' section of {RESULTS_MD}", file=sys.stderr)
     else:
-        folder = report(out, original_path=original_logs, into=into, machine=machine, archive=into is not None)
+        if into is None:
+            folder = report(out, original_path=original_logs, into=into, machine=machine)
+        else:  # a folder of the user's, which gets the runs too: one writer at a time, as a study folder
+            with results.study_lock(into, f"report {out} --into {into}"):
+                folder = report(out, original_path=original_logs, into=into, machine=machine, archive=True)
         print(f"report written to {folder}", file=sys.stderr)
     for run_id, problem in results.scan_runs(out).damaged.items():
         print(f"warning: {run_id} is damaged, left out of the report: {problem}", file=sys.stderr)

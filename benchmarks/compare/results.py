@@ -534,6 +534,23 @@ def write_run(out: Path, spec: RunSpec, result: RunResult, attempts: int) -> Pat
 COPIED_FILES = (*CHECKED_FILES, "info.json")
 
 
+def merge_records(older: dict[str, Any], newer: dict[str, Any]) -> dict[str, Any]:
+    """
+    The record of a study folder that holds the runs of two records of one study and budget: ``newer``'s fields,
+    with the algorithms, tasks, settings, seeds, runs and fingerprints of both (``newer``'s first where they differ),
+    and ``older``'s unavailable cells that ``newer`` neither ran nor found unavailable.
+    """
+    merged = dict(newer)
+    for key in ("algorithms", "tasks", "settings", "seeds", "runs"):
+        merged[key] = list(dict.fromkeys([*older.get(key, []), *newer.get(key, [])]))
+    merged["fingerprints"] = {**older.get("fingerprints", {}), **newer.get("fingerprints", {})}
+    covered = {(a, t) for a in newer.get("algorithms", []) for t in newer.get("tasks", [])}
+    covered |= {(c["algorithm"], c["task"]) for c in newer.get("unavailable", [])}
+    kept = [c for c in older.get("unavailable", []) if (c["algorithm"], c["task"]) not in covered]
+    merged["unavailable"] = [*kept, *newer.get("unavailable", [])]
+    return merged
+
+
 def check_destination(source: Path, destination: Path) -> None:
     """
     :param source: a study folder
@@ -552,7 +569,8 @@ def check_destination(source: Path, destination: Path) -> None:
 
 def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = None) -> list[str]:
     """
-    Copy finished runs from one study folder into another, with ``study.json`` if the destination has none: each run
+    Copy finished runs from one study folder into another, with its ``study.json`` (merged with the destination's,
+    :func:`merge_records`, if it has one): each run
     through a staging folder renamed into place, so that a copy that fails leaves nothing half-written. Runs already
     finished in the destination are kept as they are; damaged runs of the source are not copied.
 
@@ -570,12 +588,16 @@ def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = N
     present = scan_runs(destination).finished if destination.is_dir() else {}
     copied = []
     _mkdir(destination / RUNS)
-    if not (destination / "study.json").is_file():
-        write_atomically(destination / "study.json", (Path(source) / "study.json").read_text())
+    record = read_record(source)
+    if (destination / "study.json").is_file():  # both folders' runs described (the destination's fields first)
+        record = merge_records(record, read_record(destination))
+    write_atomically(destination / "study.json", json.dumps(record, indent=1))
     for run_id in wanted:
         if run_id in present:
             continue
         final = run_folder(destination, run_id)
+        if final.exists() and check_run(final).finished:  # finished meanwhile (a writer without the lock): kept
+            continue
         if final.exists():  # a damaged folder of the destination: set aside, never deleted
             aside = Path(destination) / DAMAGED / f"{run_id}.{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
             os.replace(final, Path(tempfile.mkdtemp(prefix=aside.name + ".", dir=_mkdir(aside.parent))))

@@ -42,9 +42,11 @@ THRESHOLDS: dict[str, tuple[float, ...]] = {
     "RllabMountainCar-v0": (-100.0, -70.0),
     # 4500: near what the best peer reaches at 1M steps (PPO 4638 on seed 0, 500 steps of about 9.3; beyond-the-thesis.md)
     "RllabInvertedDoublePendulum-v5": (500.0, 1000.0, 4500.0),
-    "RllabSwimmer-v5": (30.0, 40.0),
+    # 90: issue 16's Swimmer target, near modern TRPO's 94 at 1M steps
+    "RllabSwimmer-v5": (30.0, 40.0, 90.0),
     "RllabHopper-v5": (500.0, 1000.0),
-    "RllabHalfCheetah-v5": (0.0, 500.0),
+    # 1500: near modern TRPO's 1604 [1127, 1874] at 1M steps (seeds 0, 3, 11; 2026-12-17)
+    "RllabHalfCheetah-v5": (0.0, 500.0, 1500.0),
 }
 BUDGETS = ("smoke", "short", "thesis")
 
