@@ -44,8 +44,9 @@ THRESHOLDS: dict[str, tuple[float, ...]] = {
     "RllabInvertedDoublePendulum-v5": (500.0, 1000.0, 4500.0),
     # 90: issue 16's Swimmer target, near modern TRPO's 94 at 1M steps
     "RllabSwimmer-v5": (30.0, 40.0, 90.0),
-    "RllabHopper-v5": (500.0, 1000.0),
-    # 1500: near modern TRPO's 1604 [1127, 1874] at 1M steps (seeds 0, 3, 11; 2026-12-17)
+    # 350: near modern TRPO's final returns at 1M steps (370, 364, 364 on seeds 0, 3, 11; 2026-12-17; nothing reached 500)
+    "RllabHopper-v5": (100.0, 250.0, 350.0),
+    # 1500: near modern TRPO's final returns at 1M steps (1423, 1939, 1846 on seeds 0, 3, 11; 2026-12-17)
     "RllabHalfCheetah-v5": (0.0, 500.0, 1500.0),
 }
 BUDGETS = ("smoke", "short", "thesis")
