@@ -34,7 +34,8 @@ RllabCartPole-v0:
 # Table B.3 (Mountain Car) with n = 5 episodes a batch, a memory of C = 5 batches and h = (R - min R)^2 (power 2;
 # the table's shift kept: the returns are negative). Screened on one environment at 1M steps, seeds 0 and 1
 # (docs/beyond-the-thesis.md): -59 (-59, -58), -70 reached after 89k steps, against -62 (-64, -59) and 199k with
-# h = R - min R, and -72.7 [-92.3, -60.9] for the reference (seeds 0, 3, 11, peers).
+# h = R - min R, and -72.7 [-92.3, -60.9] for the reference (seeds 0, 3, 11, peers). In the six-task peers study
+# (seeds 0, 3, 11): -59.4 [-61.4, -58.3], -70 after 113k steps, against modern TRPO's -62.7 [-64.1, -61.5] and 253k.
 RllabMountainCar-v0:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
