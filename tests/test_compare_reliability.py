@@ -9,11 +9,13 @@ the text of ``study.json`` is escaped in the markdown; bad arguments are refused
 Every test works in a temporary folder; ``benchmarks/studies`` and ``benchmarks/RESULTS.md`` are redirected there.
 """
 
+import contextlib
 import json
 import os
 import re
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +111,30 @@ def legacy_write_run(out: Path, s: studies.RunSpec, result: RunResult, attempts:
 
 def snapshot(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@contextlib.contextmanager
+def lock_held_elsewhere(folder: Path) -> Iterator[subprocess.Popen]:
+    """Another process holds ``folder``'s study lock (as a ``run fig5.1`` would) until the block ends; then it is
+    killed."""
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import time\nfrom benchmarks.compare import results\n"
+            f"with results.study_lock({str(folder)!r}, 'run fig5.1'):\n    print('held', flush=True)\n    time.sleep(60)\n",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        yield holder
+    finally:
+        holder.kill()
+        holder.wait()
 
 
 @pytest.fixture(autouse=True)
@@ -323,26 +349,10 @@ def test_report_into_refuses_the_runs_folder_and_a_folder_in_use(tmp_path: Path)
             report.report(out, into=into, archive=True)
     assert snapshot(out) == before
     into = tmp_path / "into"
-    holder = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import time\nfrom benchmarks.compare import results\n"
-            f"with results.study_lock({str(into)!r}, 'run fig5.1'):\n    print('held', flush=True)\n    time.sleep(60)\n",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    try:
-        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+    with lock_held_elsewhere(into):
         with pytest.raises(ValueError, match="in use"):
             report.report_command(out, original_logs=None, into=into, publish=False)
         assert sorted(p.name for p in into.iterdir()) == [".lock"]
-    finally:
-        holder.kill()
-        holder.wait()
 
 
 def test_the_record_describes_every_command_and_restore_into_the_folder(tmp_path: Path) -> None:
@@ -374,29 +384,13 @@ def test_the_record_describes_every_command_and_restore_into_the_folder(tmp_path
 def test_a_second_run_into_a_folder_in_use_is_refused_before_writing(tmp_path: Path) -> None:
     out = tmp_path / "study"
     out.mkdir()
-    holder = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "import sys, time\nfrom benchmarks.compare import results\n"
-            f"with results.study_lock({str(out)!r}, 'run fig5.1'):\n    print('held', flush=True)\n    time.sleep(60)\n",
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
-    try:
-        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+    with lock_held_elsewhere(out) as holder:
         argv = ["run", "fig5.1", "--budget", "smoke", "--algos", "po2pe", "--seeds", "0", "--out", str(out)]
         assert cli.main(argv) == 2
         assert not (out / "study.json").exists()
         with pytest.raises(ValueError, match=rf"{out}.*in use.*pid {holder.pid}.*run fig5.1"):
             with results.study_lock(out, "another"):
                 pass
-    finally:
-        holder.kill()
-        holder.wait()
     with results.study_lock(out, "now free"):  # released when its holder ends, however it ends
         with results.study_lock(out, "the same process again"):  # re-entrant within one process
             pass

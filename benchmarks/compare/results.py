@@ -519,9 +519,7 @@ def write_run(out: Path, spec: RunSpec, result: RunResult, attempts: int) -> Pat
         }
         write_atomically(staging / "info.json", json.dumps(info, indent=1))  # last: marks the run finished
         if final.exists():
-            aside = Path(out) / DAMAGED / f"{spec.run_id}.{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
-            aside = Path(tempfile.mkdtemp(prefix=aside.name + ".", dir=_mkdir(aside.parent)))
-            os.replace(final, aside)
+            _set_aside(out, spec.run_id)
         os.replace(staging, final)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)  # this writer's own partial files, nobody else's
@@ -551,10 +549,11 @@ def merge_records(older: dict[str, Any], newer: dict[str, Any]) -> dict[str, Any
     return merged
 
 
-def check_destination(source: Path, destination: Path) -> None:
+def check_destination(source: Path, destination: Path) -> dict[str, Any]:
     """
     :param source: a study folder
     :param destination: a folder to copy its runs into
+    :return: the source's record
     :raises ValueError: when the source is not a study folder, or the destination holds another study or budget
     """
     record = read_record(source)
@@ -565,6 +564,7 @@ def check_destination(source: Path, destination: Path) -> None:
                 f"{destination} holds the study {other['study']!r} at budget {other['budget']!r}, not "
                 f"{record['study']!r} at {record['budget']!r} as {source}; use another folder"
             )
+    return record
 
 
 def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = None) -> list[str]:
@@ -581,26 +581,21 @@ def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = N
     :raises ValueError: when the source is not a study folder, or its ``study.json`` holds another study or budget
         than the destination's
     """
-    check_destination(source, destination)
+    record = check_destination(source, destination)
     destination = Path(destination)
     scan = scan_runs(source)
     wanted = sorted(scan.finished if run_ids is None else set(run_ids) & set(scan.finished))
-    present = scan_runs(destination).finished if destination.is_dir() else {}
     copied = []
     _mkdir(destination / RUNS)
-    record = read_record(source)
     if (destination / "study.json").is_file():  # both folders' runs described (the destination's fields first)
         record = merge_records(record, read_record(destination))
     write_atomically(destination / "study.json", json.dumps(record, indent=1))
     for run_id in wanted:
-        if run_id in present:
-            continue
         final = run_folder(destination, run_id)
-        if final.exists() and check_run(final).finished:  # finished meanwhile (a writer without the lock): kept
-            continue
-        if final.exists():  # a damaged folder of the destination: set aside, never deleted
-            aside = Path(destination) / DAMAGED / f"{run_id}.{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
-            os.replace(final, Path(tempfile.mkdtemp(prefix=aside.name + ".", dir=_mkdir(aside.parent))))
+        if final.exists():
+            if check_run(final).finished:  # the destination's own finished run: kept
+                continue
+            _set_aside(destination, run_id)  # a damaged folder of the destination: set aside, never deleted
         staging = Path(tempfile.mkdtemp(prefix=f".{run_id}.", suffix=".partial", dir=final.parent))
         try:
             for name in COPIED_FILES:
@@ -613,6 +608,12 @@ def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = N
             raise
         copied.append(run_id)
     return copied
+
+
+def _set_aside(out: Path, run_id: str) -> None:
+    """Move a study folder's run folder to ``DIR/damaged/<run_id>.<time>.<random>/`` (never deleted)."""
+    aside = Path(out) / DAMAGED / f"{run_id}.{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
+    os.replace(run_folder(out, run_id), Path(tempfile.mkdtemp(prefix=aside.name + ".", dir=_mkdir(aside.parent))))
 
 
 def _mkdir(folder: Path) -> Path:
