@@ -27,7 +27,7 @@ def test_checkpoints_give_the_mean_across_seeds_and_the_paired_difference_over_s
     assert at10["seeds"] == 4 and np.isclose(at10["mean"], np.mean(list(pois.values())))
     shared = (0, 3, 11)
     expected = np.mean([pois[s] - po2pe[s] for s in shared])
-    assert at10["paired_seeds"] == 3 and np.isclose(at10["paired_difference"], expected)
+    assert at10["paired_with"] == "po2pe" and at10["paired_seeds"] == 3 and np.isclose(at10["paired_difference"], expected)
     assert at10["paired_low"] < expected < at10["paired_high"] and at10["paired_high"] - at10["paired_low"] < 4.0
     assert at10["low"] < at10["mean"] < at10["high"]
     reference = table.loc[("po2pe", 10)]
@@ -38,3 +38,37 @@ def test_checkpoints_give_the_mean_across_seeds_and_the_paired_difference_over_s
 def test_an_equal_steps_study_has_no_checkpoints() -> None:
     table = report.checkpoint_table(_data([("po2pe", 0, 10, 1.0)], equal_timesteps=1_000_000))
     assert list(table.columns) == report.CHECKPOINT_COLUMNS and table.empty
+
+
+def _settings_data(rows: list[tuple[str, int, float]], study: str) -> report.StudyData:
+    iterations = pd.DataFrame(rows, columns=["setting", "seed", "batch_return_mean"])
+    iterations["task"], iterations["algorithm"], iterations["iteration"] = "T", "po2pe", 500
+    episodes = pd.DataFrame({"algorithm": ["po2pe"]})
+    record = {"equal_timesteps": None, "study": study, "settings": sorted(set(iterations["setting"]))}
+    return report.StudyData(record, iterations, episodes, None, None)  # type: ignore[arg-type]
+
+
+def test_a_study_of_one_algorithms_variants_pairs_each_setting_with_its_reference_setting() -> None:
+    rng = np.random.default_rng(1)
+    is_returns = {seed: rng.normal(1000.0, 300.0) for seed in (0, 3, 11, 16, 19)}
+    pdis_returns = {seed: is_returns[seed] + 200.0 + rng.normal(0.0, 5.0) for seed in (0, 3, 11, 16)}
+    rows = [("IS", s, v) for s, v in is_returns.items()] + [("PDIS", s, v) for s, v in pdis_returns.items()]
+    table = report.checkpoint_table(_settings_data(rows, "fig5.9")).set_index("setting")
+    pdis = table.loc["PDIS"]
+    expected = np.mean([pdis_returns[s] - is_returns[s] for s in pdis_returns])
+    assert pdis["paired_with"] == "po2pe, IS" and pdis["paired_seeds"] == 4
+    assert np.isclose(pdis["paired_difference"], expected) and pdis["paired_low"] < 200.0 < pdis["paired_high"]
+    # unpaired, the spread of the seeds (σ = 300) would hide the difference; paired it is decided
+    assert pdis["paired_low"] > 150.0 and pd.isna(table.loc["IS"]["paired_difference"])
+    # a study without a reference setting (a grid) pairs nothing across settings
+    grid = report.checkpoint_table(_settings_data(rows, "grid"))
+    assert grid["paired_difference"].isna().all()
+
+
+def test_the_power_and_pdis_studies_name_a_reference_setting_they_run() -> None:
+    from benchmarks.compare import studies
+
+    for name in ("fig5.8", "fig5.9"):
+        study = studies.get(name)
+        assert study.reference_setting in [setting.name for setting in study.settings]
+    assert studies.get("fig5.1").reference_setting is None

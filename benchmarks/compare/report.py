@@ -68,6 +68,13 @@ class StudyData:
         present = list(dict.fromkeys(self.episodes["algorithm"])) if len(self.episodes) else []
         return REFERENCE if REFERENCE in present else (present[0] if present else REFERENCE)
 
+    @property
+    def reference_setting(self) -> str | None:
+        """The setting the reference's other settings are paired against (``Study.reference_setting``), if run."""
+        study = studies.STUDIES.get(str(self.record.get("study")))
+        setting = study.reference_setting if study is not None else None
+        return setting if setting is not None and setting in self.record.get("settings", ()) else None
+
 
 def load(out: Path, original_path: Path | None = None) -> StudyData:
     """
@@ -197,6 +204,7 @@ CHECKPOINT_COLUMNS = [
     "low",
     "high",
     "width",
+    "paired_with",
     "paired_seeds",
     "paired_difference",
     "paired_low",
@@ -208,8 +216,11 @@ def checkpoint_table(data: StudyData, checkpoints: Sequence[int] = CHECKPOINTS) 
     """
     The mean batch return at some iterations of a study run by iterations (the figures' studies, not an equal-steps
     one): per task, setting, algorithm and checkpoint, the seeds there, the mean across them with its 95 % bootstrap
-    interval and width, and, for the algorithms other than the reference, the mean paired difference (algorithm −
-    reference over the seeds both have, paired by seed number) with its interval.
+    interval and width, and the mean paired difference (over the seeds both have, paired by seed number) with its
+    interval: an algorithm other than the reference minus the reference in the same setting; in a study with a
+    reference setting (``Study.reference_setting``: fig5.8's β = 1, fig5.9's IS), the reference's other settings
+    minus the reference in that setting. ``paired_with`` names what was subtracted (``algorithm`` or
+    ``algorithm, setting``).
 
     :param data: the study's data
     :param checkpoints: the iterations (those no run reached are left out)
@@ -218,27 +229,33 @@ def checkpoint_table(data: StudyData, checkpoints: Sequence[int] = CHECKPOINTS) 
     iterations = data.iterations
     if data.equal_timesteps is not None or not len(iterations):
         return pd.DataFrame(columns=CHECKPOINT_COLUMNS)
+    at = {
+        (task, setting, algorithm, k): runs[runs["iteration"] == k].set_index("seed")["batch_return_mean"]
+        for (task, setting, algorithm), runs in iterations.groupby(["task", "setting", "algorithm"], sort=False)
+        for k in checkpoints
+    }
+    reference_setting = data.reference_setting
     rows = []
-    for (task, setting), group in iterations.groupby(["task", "setting"], sort=False):
-        at = {
-            (algorithm, k): runs[runs["iteration"] == k].set_index("seed")["batch_return_mean"]
-            for algorithm, runs in group.groupby("algorithm", sort=False)
-            for k in checkpoints
-        }
-        for (algorithm, k), values in at.items():
-            if not len(values):
-                continue
-            low, high = statistics.bootstrap_mean_interval(values.to_numpy())
-            row: dict[str, Any] = dict(task=task, setting=setting, algorithm=algorithm, iteration=k, seeds=len(values))
-            row.update(mean=float(values.mean()), low=float(low), high=float(high), width=float(high - low))
-            reference = at.get((data.reference, k))
-            if algorithm != data.reference and reference is not None:
-                shared = values.index.intersection(reference.index)
-                difference = (values[shared] - reference[shared]).to_numpy()
-                d_low, d_high = statistics.bootstrap_mean_interval(difference)
-                row.update(paired_seeds=len(shared), paired_difference=float(difference.mean()) if len(shared) else np.nan)
-                row.update(paired_low=float(d_low), paired_high=float(d_high))
-            rows.append(row)
+    for (task, setting, algorithm, k), values in at.items():
+        if not len(values):
+            continue
+        low, high = statistics.bootstrap_mean_interval(values.to_numpy())
+        row: dict[str, Any] = dict(task=task, setting=setting, algorithm=algorithm, iteration=k, seeds=len(values))
+        row.update(mean=float(values.mean()), low=float(low), high=float(high), width=float(high - low))
+        if algorithm != data.reference:
+            against, paired_with = at.get((task, setting, data.reference, k)), data.reference
+        elif reference_setting is not None and setting != reference_setting:
+            against, paired_with = at.get((task, reference_setting, algorithm, k)), f"{algorithm}, {reference_setting}"
+        else:
+            against = None
+        if against is not None and len(against):
+            shared = values.index.intersection(against.index)
+            difference = (values[shared] - against[shared]).to_numpy()
+            d_low, d_high = statistics.bootstrap_mean_interval(difference)
+            row.update(paired_with=paired_with, paired_seeds=len(shared))
+            row.update(paired_difference=float(difference.mean()) if len(shared) else np.nan)
+            row.update(paired_low=float(d_low), paired_high=float(d_high))
+        rows.append(row)
     return pd.DataFrame(rows, columns=CHECKPOINT_COLUMNS)
 
 
@@ -431,6 +448,14 @@ def _algo(name: str) -> str:
     return _text(algorithms.ALGORITHMS[name].label if name in algorithms.ALGORITHMS else name)
 
 
+def _reference_text(data: StudyData) -> str:
+    """What the checkpoint table's differences subtract, for the summary's sentence."""
+    text = _algo(data.reference)
+    if data.reference_setting is not None:
+        text += f" (and, for {text}'s other settings, to {text} in setting {_text(data.reference_setting)})"
+    return text
+
+
 def _steps(value: float) -> str:
     return "–" if not np.isfinite(value) else f"{value / 1000:,.0f}k"
 
@@ -574,18 +599,20 @@ def summary(
     if checkpoints is not None and len(checkpoints):
         lines += [
             "Mean batch return at some iterations, mean across seeds [95 % bootstrap interval], and the paired difference "
-            f"to {_algo(data.reference)} over the seeds both have (checkpoints.csv):",
+            f"to {_reference_text(data)} over the seeds both have (checkpoints.csv):",
             "",
             _markdown(
                 checkpoints,
                 {
                     "algorithm": lambda r: _algo(r["algorithm"]),
                     "task": lambda r: _text(r["task"]),
+                    "setting": lambda r: _text(r["setting"]),
                     "iteration": lambda r: r["iteration"],
                     "seeds": lambda r: r["seeds"],
                     "mean [95 % c.i.]": lambda r: _interval(r["mean"], r["low"], r["high"]),
                     "width": lambda r: _number(r["width"]),
-                    f"− {_algo(data.reference)}, paired [95 % c.i.]": lambda r: (
+                    "paired with": lambda r: "" if pd.isna(r["paired_with"]) else _text(r["paired_with"]),
+                    "difference, paired [95 % c.i.]": lambda r: (
                         ""
                         if pd.isna(r["paired_difference"])
                         else _interval(r["paired_difference"], r["paired_low"], r["paired_high"])

@@ -146,6 +146,8 @@ class Study:
     :param x_axis: ``episodes`` (the thesis's figures) or ``timesteps`` (equal environment steps)
     :param budgets: budget name -> budget
     :param figure: the thesis's figure it reproduces
+    :param reference_setting: the setting the reference algorithm's other settings are paired against in the
+        report (a study of one algorithm's variants: IS for PDIS, β = 1 for the other powers); None: none
     """
 
     name: str
@@ -157,6 +159,7 @@ class Study:
     x_axis: str = "episodes"
     budgets: Mapping[str, Budget] = field(default_factory=lambda: dict(ITERATION_BUDGETS))
     figure: str | None = None
+    reference_setting: str | None = None
 
 
 def _figure(name: str, figure: str, title: str, algos: tuple[str, ...], task: str, seeds: Sequence[int], **kw: Any) -> Study:
@@ -230,6 +233,7 @@ STUDIES: dict[str, Study] = {
                 )
                 for beta in (0.1, 0.5, 1.0, 2.0, 4.0)
             ),
+            reference_setting="beta=1",
         ),
         _figure(
             "fig5.9",
@@ -239,6 +243,7 @@ STUDIES: dict[str, Study] = {
             "RllabInvertedDoublePendulum-v5",
             THESIS_SEEDS[:10],
             settings=(Setting("IS"), Setting("PDIS", conf={"po2pe": "po2pe_idp_pdis.yml"}, original=None)),
+            reference_setting="IS",
         ),
         Study(
             "peers",
