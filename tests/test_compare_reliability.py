@@ -593,3 +593,26 @@ def test_bad_run_arguments_fail_before_anything_is_written(
     grid = ["run", "grid", "--algos", "po2pe", "--tasks", "RllabCartPole-v0", "--budget", "smoke", "--out", str(out)]
     if "-1" in extra and "--seeds" == extra[0]:
         assert cli.main([*grid, *extra]) == 2 and not out.exists()
+
+
+def test_merged_records_list_a_named_studys_cells_in_its_own_order() -> None:
+    older = {"study": "fig5.2", "algorithms": ["pois"], "tasks": ["RllabMountainCar-v0"], "settings": ["zoo"], "seeds": [66]}
+    older |= {"runs": ["pois__RllabMountainCar-v0__zoo__seed66"], "fingerprints": {"a": "1"}, "unavailable": []}
+    older |= {"command": "run fig5.2 --seeds 66"}
+    newer = {"study": "fig5.2", "algorithms": ["trpo_episodes", "po2pe"], "tasks": ["RllabMountainCar-v0"]}
+    newer |= {"settings": ["zoo"], "seeds": [87, 0, 3], "runs": ["r2"], "fingerprints": {"b": "2"}, "unavailable": []}
+    newer |= {"command": "run fig5.2 --seeds 87 0 3"}
+    merged = results.merge_records(older, newer)
+    assert merged["seeds"] == [0, 3, 66, 87]  # Table B.3's order: 0, 3, 11, 16, 19, 42, 66, 72, 84, 87, ...
+    assert merged["algorithms"] == ["po2pe", "pois", "trpo_episodes"]
+    assert merged["commands"] == ["run fig5.2 --seeds 66", "run fig5.2 --seeds 87 0 3"]  # every part, the older first
+    again = results.merge_records(merged, {**newer, "command": "run fig5.2 --seeds 66"})
+    assert again["commands"] == merged["commands"] and again["command"] == "run fig5.2 --seeds 66"
+    parts = ["run fig5.2 --out /x/a --seeds 1", "run fig5.2 --out b --seeds 1"]
+    shown = report._commands({"study": "fig5.2", "commands": parts})
+    assert shown == "run fig5.2 --out runs/fig5.2 --seeds 1"  # the summary's commands: --out shown as runs/<study>, once
+    assert merged["runs"] == ["pois__RllabMountainCar-v0__zoo__seed66", "r2"]
+    assert merged["fingerprints"] == {"a": "1", "b": "2"}
+    # a grid has no order of its own: the records' order, the older first
+    grid = results.merge_records({**older, "study": "grid"}, {**newer, "study": "grid"})
+    assert grid["seeds"] == [66, 87, 0, 3] and grid["algorithms"] == ["pois", "trpo_episodes", "po2pe"]

@@ -102,7 +102,8 @@ RllabInvertedDoublePendulum-v5:
 # Table B.6 (Half-Cheetah) with n = 5 episodes a batch, a memory of C = 5 batches and h = (R - min R)^2 (power 2;
 # the table's shift kept: the returns start negative). Screened on the native vector env at 1M steps, seeds 0 and 1
 # (docs/beyond-the-thesis.md): 303 (243, 363) against 282 (135, 428) with power 1 and 97 (77, 117) for the reference.
-# A screen only: not yet run against the peers.
+# In the six-task peers study (one environment, seeds 0, 3, 11, another machine): 148 [14, 250], against the
+# reference's 144 and modern TRPO's 1736 [1423, 1939]; six further changes screened there, none reaching 500.
 RllabHalfCheetah-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
@@ -117,5 +118,26 @@ RllabHalfCheetah-v5:
   shift_return: true
   step_size: 1.0
   power: 2.0
+  alpha: 2.0
+  gamma: 1.0
+
+# Table B.5 (Hopper) with n = 5 episodes a batch and a memory of C = 5 batches (the Cartpole's change; h = R as the
+# table). The best of what was screened, not competitive: on the native vector env at 1M steps
+# (docs/beyond-the-thesis.md, "Where it still falls short") 130 on seed 0 against the reference's 74 [66, 82]
+# (seeds 0, 1) and 87 [77, 98] with h = R^2; modern TRPO ends at 366. Its peers runs: docs/beyond-the-thesis.md.
+RllabHopper-v5:
+  n_timesteps: !!float 1e6
+  policy: "LinearPolicy"
+  policy_kwargs: "dict(log_std_init=-0.5)"
+  n_envs: 1
+  n_episodes: 5
+  delta: 0.99
+  capacity: 5
+  inner_iterations: 1
+  max_offline_iterations: 10
+  penalization: true
+  shift_return: false
+  step_size: 1.0
+  power: 1.0
   alpha: 2.0
   gamma: 1.0

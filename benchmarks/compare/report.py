@@ -460,9 +460,13 @@ def _steps(value: float) -> str:
     return "–" if not np.isfinite(value) else f"{value / 1000:,.0f}k"
 
 
-def _command(record: dict[str, Any]) -> str:
-    """The run command, on one line, with ``--out`` shown as ``runs/<study>`` (any folder does)."""
-    return re.sub(r"--out \S+", f"--out runs/{record['study']}", " ".join(record["command"].split()))
+def _commands(record: dict[str, Any]) -> str:
+    """The run commands (oldest first), one a line, with ``--out`` shown as ``runs/<study>`` (any folder does)."""
+    lines = [
+        re.sub(r"--out \S+", f"--out runs/{record['study']}", " ".join(command.split()))
+        for command in results.record_commands(record)
+    ]
+    return "\n".join(dict.fromkeys(lines))
 
 
 def _listed(run_ids: Sequence[str], at_most: int = 6) -> str:
@@ -484,7 +488,7 @@ def summary(
         + (f", {record['equal_timesteps']:,} environment steps a run" if record.get("equal_timesteps") else "")
         + f"; seeds {', '.join(map(str, record['seeds']))}; machine: {_text(machine)}. Commands:",
         "",
-        *_code_block(_command(record) + f"\npython -m benchmarks.compare report runs/{record['study']} --publish"),
+        *_code_block(_commands(record) + f"\npython -m benchmarks.compare report runs/{record['study']} --publish"),
         "",
     ]
     runs_line = f"{len(stored)} runs finished"

@@ -81,6 +81,7 @@ _RECORD_FIELDS: dict[str, tuple[str, bool]] = {
     "budget": ("str", True),
     "x_axis": ("axis", False),
     "command": ("str", True),
+    "commands": ("strs", False),
     "algorithms": ("strs", True),
     "tasks": ("strs", True),
     "settings": ("strs", True),
@@ -532,15 +533,36 @@ def write_run(out: Path, spec: RunSpec, result: RunResult, attempts: int) -> Pat
 COPIED_FILES = (*CHECKED_FILES, "info.json")
 
 
+def record_commands(record: dict[str, Any]) -> list[str]:
+    """:return: the ``run`` commands that wrote a study folder's runs, oldest first (``commands``, else ``command``)"""
+    commands = record.get("commands")
+    return list(commands) if commands else ([record["command"]] if record.get("command") else [])
+
+
 def merge_records(older: dict[str, Any], newer: dict[str, Any]) -> dict[str, Any]:
     """
     The record of a study folder that holds the runs of two records of one study and budget: ``newer``'s fields,
-    with the algorithms, tasks, settings, seeds, runs and fingerprints of both (``newer``'s first where they differ),
-    and ``older``'s unavailable cells that ``newer`` neither ran nor found unavailable.
+    with the algorithms, tasks, settings, seeds, runs and fingerprints of both, and ``older``'s unavailable cells
+    that ``newer`` neither ran nor found unavailable; ``commands`` lists the ``run`` commands of both, the older
+    first. Algorithms, tasks, settings and seeds come in the named
+    study's own order (its tables' seed order, so that a study run in parts lists them as one run would), any
+    others after them in the order the records give (``older``'s first).
     """
     merged = dict(newer)
+    merged["commands"] = list(dict.fromkeys([*record_commands(older), *record_commands(newer)]))
+    study = STUDIES.get(str(newer.get("study")))
+    canonical: dict[str, list[Any]] = {}
+    if study is not None:
+        canonical = dict(
+            algorithms=list(study.algorithms),
+            tasks=list(study.tasks),
+            settings=[setting.name for setting in study.settings],
+            seeds=list(study.seeds),
+        )
     for key in ("algorithms", "tasks", "settings", "seeds", "runs"):
-        merged[key] = list(dict.fromkeys([*older.get(key, []), *newer.get(key, [])]))
+        values = list(dict.fromkeys([*older.get(key, []), *newer.get(key, [])]))
+        order = {value: position for position, value in enumerate(canonical.get(key, []))}
+        merged[key] = sorted(values, key=lambda value: (0, order[value]) if value in order else (1, values.index(value)))
     merged["fingerprints"] = {**older.get("fingerprints", {}), **newer.get("fingerprints", {})}
     covered = {(a, t) for a in newer.get("algorithms", []) for t in newer.get("tasks", [])}
     covered |= {(c["algorithm"], c["task"]) for c in newer.get("unavailable", [])}
