@@ -175,6 +175,21 @@ def test_study_settings_reach_the_entries() -> None:
     assert sorted(spec.entry["power"] for spec in power) == [0.1, 0.5, 1.0, 2.0, 4.0]
 
 
+def test_a_study_runs_in_parts_by_setting(tmp_path: Path) -> None:
+    fig = studies.get("fig5.7")
+    first = ["n=50, J=1", "n=11, J=1"]
+    specs, _ = studies.expand(fig, "reduced", algos=["po2pe", "pois"], seeds=[0, 3], settings=first)
+    assert sorted({spec.setting for spec in specs}) == sorted(first) and len(specs) == 2 * 2 * 2
+    assert {spec.max_iterations for spec in specs} == {1000}
+    rest, _ = studies.expand(fig, "reduced", algos=["po2pe", "pois"], seeds=[0, 3])
+    assert {spec.run_id for spec in specs} < {spec.run_id for spec in rest}  # the same runs as the whole study's
+    with pytest.raises(ValueError, match=r"settings of fig5.7 must be one of .*'n=50, J=1'.*got 'n=50'"):
+        studies.expand(fig, "reduced", settings=["n=50"])
+    out = tmp_path / "fig5.7"
+    assert cli.main(["run", "fig5.7", "--budget", "smoke", "--settings", "J=1", "--out", str(out)]) == 2
+    assert not out.exists()  # refused before any folder is made
+
+
 def test_bad_input_is_refused_before_any_work(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="budget"):
         studies.expand(studies.get("fig5.1"), "huge")

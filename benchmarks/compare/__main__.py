@@ -53,6 +53,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--seeds", type=int, nargs="+", default=None, help="other seeds than the budget's")
     run.add_argument("--tasks", nargs="+", default=None, help="a subset of the tasks (grid: the tasks)")
     run.add_argument("--algos", nargs="+", default=None, help="a subset of the algorithms (grid: the algorithms)")
+    run.add_argument(
+        "--settings",
+        nargs="+",
+        default=None,
+        help="a subset of the study's settings, by name as 'list' gives them (e.g. fig5.7: 'n=50, J=1'; default: all)",
+    )
     run.add_argument("--equal-timesteps", type=int, default=None, help="grid only: every run gets this step budget")
     run.add_argument("--original-logs", type=Path, default=None, help="the authors' logs (see 'report')")
     run.add_argument("--poll", type=float, default=60.0, help="seconds between progress lines (default 60)")
@@ -172,7 +178,7 @@ def run_command(args: argparse.Namespace, argv: Sequence[str]) -> int:
     tasks = args.tasks if args.study != "grid" else None
     algos = args.algos if args.study != "grid" else None
     seeds = args.seeds if args.study != "grid" else None
-    specs, unavailable = studies.expand(study, args.budget, seeds=seeds, tasks=tasks, algos=algos)
+    specs, unavailable = studies.expand(study, args.budget, seeds=seeds, tasks=tasks, algos=algos, settings=args.settings)
     for cell in unavailable:
         print(
             f"[{study.name}] unavailable, not run: {cell.algorithm} on {cell.task} ({cell.setting}): {cell.reason}; "
@@ -226,6 +232,8 @@ def list_command() -> int:
     for study in studies.STUDIES.values():
         budgets = ", ".join(study.budgets)
         print(f"  {study.name:8s} {study.title}; algorithms {', '.join(study.algorithms)}; budgets {budgets}")
+        if len(study.settings) > 1:
+            print(f"           settings (--settings): {', '.join(repr(setting.name) for setting in study.settings)}")
     print("  grid     an explicit grid: --algos ... --tasks ... --seeds ... [--equal-timesteps N]")
     print("algorithms:")
     for algorithm in algorithms.ALGORITHMS.values():

@@ -377,6 +377,7 @@ def expand(
     seeds: Iterable[int] | None = None,
     tasks: Iterable[str] | None = None,
     algos: Iterable[str] | None = None,
+    settings: Iterable[str] | None = None,
 ) -> tuple[list[RunSpec], list[Unavailable]]:
     """
     The runs of a study at a budget.
@@ -386,10 +387,15 @@ def expand(
     :param seeds: other seeds than the budget's
     :param tasks: a subset of the tasks (default: the budget's)
     :param algos: a subset of the algorithms
+    :param settings: a subset of the study's settings, by name (default: all; e.g. fig5.7's ``"n=50, J=1"``)
     :return: the runs, and the cells that cannot run yet
-    :raises ValueError: for an unknown budget, task or algorithm, before any work is done
+    :raises ValueError: for an unknown budget, task, algorithm or setting, before any work is done
     """
     check_choice("budget", budget_name, list(study.budgets))
+    names = [setting.name for setting in study.settings]
+    chosen_settings = tuple(settings) if settings else tuple(names)
+    for name in chosen_settings:
+        check_choice(f"settings of {study.name}", name, names)
     budget = study.budgets[budget_name]
     chosen_tasks = tuple(tasks) if tasks else (budget.tasks or study.tasks)
     chosen_algos = tuple(algos) if algos else study.algorithms
@@ -407,7 +413,7 @@ def expand(
     chosen_seeds = tuple(int(seed) for seed in chosen_seeds)
     specs, unavailable = [], []
     for task in chosen_tasks:
-        for setting in study.settings:
+        for setting in (setting for setting in study.settings if setting.name in chosen_settings):
             for name in chosen_algos:
                 if setting.algorithms is not None and name not in setting.algorithms:
                     continue
