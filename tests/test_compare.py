@@ -185,6 +185,8 @@ def test_a_study_runs_in_parts_by_setting(tmp_path: Path) -> None:
     assert {spec.run_id for spec in specs} < {spec.run_id for spec in rest}  # the same runs as the whole study's
     with pytest.raises(ValueError, match=r"settings of fig5.7 must be one of .*'n=50, J=1'.*got 'n=50'"):
         studies.expand(fig, "reduced", settings=["n=50"])
+    with pytest.raises(ValueError, match=r"settings: 'n=50, J=2' of fig5.7 runs only \['po2pe'\]"):
+        studies.expand(fig, "reduced", algos=["pois"], settings=["n=50, J=2"])
     out = tmp_path / "fig5.7"
     assert cli.main(["run", "fig5.7", "--budget", "smoke", "--settings", "J=1", "--out", str(out)]) == 2
     assert not out.exists()  # refused before any folder is made

@@ -40,11 +40,11 @@ def test_an_equal_steps_study_has_no_checkpoints() -> None:
     assert list(table.columns) == report.CHECKPOINT_COLUMNS and table.empty
 
 
-def _settings_data(rows: list[tuple[str, int, float]], study: str) -> report.StudyData:
+def _settings_data(rows: list[tuple[str, int, float]], study: str, algorithm: str = "po2pe") -> report.StudyData:
     iterations = pd.DataFrame(rows, columns=["setting", "seed", "batch_return_mean"])
-    iterations["task"], iterations["algorithm"], iterations["iteration"] = "T", "po2pe", 500
+    iterations["task"], iterations["algorithm"], iterations["iteration"] = "T", algorithm, 500
     episodes = pd.DataFrame({"algorithm": ["po2pe"]})
-    record = {"equal_timesteps": None, "study": study, "settings": sorted(set(iterations["setting"]))}
+    record = {"equal_timesteps": None, "study": study, "settings": ["IS", "PDIS"]}
     return report.StudyData(record, iterations, episodes, None, None)  # type: ignore[arg-type]
 
 
@@ -56,13 +56,25 @@ def test_a_study_of_one_algorithms_variants_pairs_each_setting_with_its_referenc
     table = report.checkpoint_table(_settings_data(rows, "fig5.9")).set_index("setting")
     pdis = table.loc["PDIS"]
     expected = np.mean([pdis_returns[s] - is_returns[s] for s in pdis_returns])
-    assert pdis["paired_with"] == "po2pe, IS" and pdis["paired_seeds"] == 4
+    assert pdis["paired_with"] == "po2pe" and pdis["paired_setting"] == "IS" and pdis["paired_seeds"] == 4
     assert np.isclose(pdis["paired_difference"], expected) and pdis["paired_low"] < 200.0 < pdis["paired_high"]
     # unpaired, the spread of the seeds (σ = 300) would hide the difference; paired it is decided
     assert pdis["paired_low"] > 150.0 and pd.isna(table.loc["IS"]["paired_difference"])
     # a study without a reference setting (a grid) pairs nothing across settings
     grid = report.checkpoint_table(_settings_data(rows, "grid"))
     assert grid["paired_difference"].isna().all()
+    # another algorithm in a setting is paired with the reference in that same setting, not in the reference setting
+    both = _settings_data(rows, "fig5.9")
+    pois = _settings_data([("PDIS", s, v + 50.0) for s, v in pdis_returns.items()], "fig5.9", "pois").iterations
+    both.iterations = pd.concat([both.iterations, pois], ignore_index=True)
+    mixed = report.checkpoint_table(both).set_index(["algorithm", "setting"])
+    assert np.isclose(mixed.loc[("pois", "PDIS")]["paired_difference"], 50.0)
+    assert mixed.loc[("pois", "PDIS")]["paired_with"] == "po2pe" and pd.isna(mixed.loc[("pois", "PDIS")]["paired_setting"])
+    # the reference setting recorded but none of its runs finished: nothing is paired across settings, nor said to be
+    alone = report.checkpoint_table(_settings_data([r for r in rows if r[0] == "PDIS"], "fig5.9"))
+    assert alone["paired_difference"].isna().all() and report._reference_text(both, alone) == "PO²PE"
+    assert "in setting IS" in report._reference_text(both, table.reset_index())
+    assert report._paired_with(table.loc["PDIS"]) == "PO²PE, IS" and report._paired_with(table.loc["IS"]) == ""
 
 
 def test_the_power_and_pdis_studies_name_a_reference_setting_they_run() -> None:

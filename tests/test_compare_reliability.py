@@ -607,7 +607,10 @@ def test_merged_records_list_a_named_studys_cells_in_its_own_order() -> None:
     assert merged["algorithms"] == ["po2pe", "pois", "trpo_episodes"]
     assert merged["commands"] == ["run fig5.2 --seeds 66", "run fig5.2 --seeds 87 0 3"]  # every part, the older first
     again = results.merge_records(merged, {**newer, "command": "run fig5.2 --seeds 66"})
-    assert again["commands"] == merged["commands"] and again["command"] == "run fig5.2 --seeds 66"
+    assert again["commands"] == ["run fig5.2 --seeds 87 0 3", "run fig5.2 --seeds 66"]  # run again: now the newest
+    assert again["command"] == "run fig5.2 --seeds 66"
+    # a record whose list lacks its own command (written by hand or by an older version) keeps it, last
+    assert results.record_commands({"command": "c", "commands": ["a", "b"]}) == ["a", "b", "c"]
     parts = ["run fig5.2 --out /x/a --seeds 1", "run fig5.2 --out b --seeds 1"]
     shown = report._commands({"study": "fig5.2", "commands": parts})
     assert shown == "run fig5.2 --out runs/fig5.2 --seeds 1"  # the summary's commands: --out shown as runs/<study>, once
@@ -616,3 +619,25 @@ def test_merged_records_list_a_named_studys_cells_in_its_own_order() -> None:
     # a grid has no order of its own: the records' order, the older first
     grid = results.merge_records({**older, "study": "grid"}, {**newer, "study": "grid"})
     assert grid["seeds"] == [66, 87, 0, 3] and grid["algorithms"] == ["pois", "trpo_episodes", "po2pe"]
+
+
+def test_merged_records_keep_a_setting_s_unavailable_cell_until_that_setting_runs() -> None:
+    cell = {"algorithm": "trpo_episodes", "task": "RllabCartPole-v0", "setting": "n=11, J=1", "reason": "no zoo file"}
+    base = {"study": "fig5.7", "tasks": ["RllabCartPole-v0"], "seeds": [0], "runs": [], "command": "c"}
+    older = {**base, "algorithms": ["po2pe"], "settings": ["n=11, J=1"], "unavailable": [cell]}
+    other_setting = {**base, "algorithms": ["trpo_episodes"], "settings": ["n=50, J=1"], "unavailable": []}
+    assert results.merge_records(older, other_setting)["unavailable"] == [cell]  # n=11 still not run
+    same_setting = {**base, "algorithms": ["trpo_episodes"], "settings": ["n=11, J=1"], "unavailable": []}
+    assert results.merge_records(older, same_setting)["unavailable"] == []
+    # an older record's cell without a setting is covered by the algorithm on the task in any setting
+    legacy = {**older, "unavailable": [{k: v for k, v in cell.items() if k != "setting"}]}
+    assert results.merge_records(legacy, other_setting)["unavailable"] == []
+
+
+def test_a_first_run_records_its_command_and_the_study_order(tmp_path: Path) -> None:
+    study = studies.get("fig5.2")
+    specs, _ = studies.expand(study, "smoke", algos=["pois", "po2pe"], seeds=[87, 0])
+    cli.prepare_folder(tmp_path, study, "smoke", specs, [], "run fig5.2 --seeds 87 0")
+    record = results.read_record(tmp_path)
+    assert record["seeds"] == [0, 87] and record["algorithms"] == ["po2pe", "pois"]
+    assert record["commands"] == ["run fig5.2 --seeds 87 0"] == [record["command"]]

@@ -112,7 +112,7 @@ def prepare_folder(
     """
     Create (or check) a study folder: one folder holds one study at one budget. The record describes every command
     run into the folder: the tasks, algorithms, settings, seeds and runs of the earlier ones are kept beside this
-    one's (the last command is the one recorded).
+    one's (``command`` is the last, ``commands`` all of them).
 
     :raises ValueError: when the folder holds another study or budget
     """
@@ -145,8 +145,9 @@ def prepare_folder(
         "fingerprints": {spec.run_id: spec.fingerprint() for spec in specs},
         "unavailable": [vars(cell) for cell in unavailable],
     }
-    if previous:  # the folder's earlier commands (other tasks, algorithms, seeds; restored runs) stay described
-        record = results.merge_records(previous, record)
+    # the folder's earlier commands (other tasks, algorithms, seeds; restored runs) stay described; a first command
+    # too gets its ``commands`` and the study's order
+    record = results.merge_records(previous, record)
     results.write_atomically(path, json.dumps(record, indent=1))
 
 

@@ -205,6 +205,7 @@ CHECKPOINT_COLUMNS = [
     "high",
     "width",
     "paired_with",
+    "paired_setting",
     "paired_seeds",
     "paired_difference",
     "paired_low",
@@ -219,8 +220,8 @@ def checkpoint_table(data: StudyData, checkpoints: Sequence[int] = CHECKPOINTS) 
     interval and width, and the mean paired difference (over the seeds both have, paired by seed number) with its
     interval: an algorithm other than the reference minus the reference in the same setting; in a study with a
     reference setting (``Study.reference_setting``: fig5.8's β = 1, fig5.9's IS), the reference's other settings
-    minus the reference in that setting. ``paired_with`` names what was subtracted (``algorithm`` or
-    ``algorithm, setting``).
+    minus the reference in that setting. ``paired_with`` names the algorithm subtracted, ``paired_setting`` its
+    setting when it is another (empty: the row's own).
 
     :param data: the study's data
     :param checkpoints: the iterations (those no run reached are left out)
@@ -242,21 +243,24 @@ def checkpoint_table(data: StudyData, checkpoints: Sequence[int] = CHECKPOINTS) 
         low, high = statistics.bootstrap_mean_interval(values.to_numpy())
         row: dict[str, Any] = dict(task=task, setting=setting, algorithm=algorithm, iteration=k, seeds=len(values))
         row.update(mean=float(values.mean()), low=float(low), high=float(high), width=float(high - low))
+        paired_setting = None
         if algorithm != data.reference:
-            against, paired_with = at.get((task, setting, data.reference, k)), data.reference
+            against = at.get((task, setting, data.reference, k))
         elif reference_setting is not None and setting != reference_setting:
-            against, paired_with = at.get((task, reference_setting, algorithm, k)), f"{algorithm}, {reference_setting}"
+            against, paired_setting = at.get((task, reference_setting, algorithm, k)), reference_setting
         else:
             against = None
         if against is not None and len(against):
             shared = values.index.intersection(against.index)
             difference = (values[shared] - against[shared]).to_numpy()
             d_low, d_high = statistics.bootstrap_mean_interval(difference)
-            row.update(paired_with=paired_with, paired_seeds=len(shared))
+            row.update(paired_with=data.reference, paired_setting=paired_setting, paired_seeds=len(shared))
             row.update(paired_difference=float(difference.mean()) if len(shared) else np.nan)
             row.update(paired_low=float(d_low), paired_high=float(d_high))
         rows.append(row)
-    return pd.DataFrame(rows, columns=CHECKPOINT_COLUMNS)
+    table = pd.DataFrame(rows, columns=CHECKPOINT_COLUMNS)
+    table["paired_seeds"] = table["paired_seeds"].astype("Int64")  # a count, empty where nothing is paired
+    return table
 
 
 def wall_table(out: Path, scan: results.Scan | None = None) -> pd.DataFrame:
@@ -448,12 +452,18 @@ def _algo(name: str) -> str:
     return _text(algorithms.ALGORITHMS[name].label if name in algorithms.ALGORITHMS else name)
 
 
-def _reference_text(data: StudyData) -> str:
-    """What the checkpoint table's differences subtract, for the summary's sentence."""
+def _reference_text(data: StudyData, checkpoints: pd.DataFrame) -> str:
+    """What the checkpoint table's differences subtract, for the summary's sentence (from the rows it has)."""
     text = _algo(data.reference)
-    if data.reference_setting is not None:
-        text += f" (and, for {text}'s other settings, to {text} in setting {_text(data.reference_setting)})"
+    for setting in dict.fromkeys(checkpoints["paired_setting"].dropna()):
+        text += f" (and, for {text}'s other settings, to {text} in setting {_text(setting)})"
     return text
+
+
+def _paired_with(row: pd.Series) -> str:
+    if pd.isna(row["paired_with"]):
+        return ""
+    return _algo(row["paired_with"]) + ("" if pd.isna(row["paired_setting"]) else f", {_text(row['paired_setting'])}")
 
 
 def _steps(value: float) -> str:
@@ -528,8 +538,9 @@ def summary(
         )
     for cell in record.get("unavailable", []):
         lines.append(
-            f"Not run (unavailable when the study ran): {_text(cell['algorithm'])} on {_text(cell['task'])}: "
-            f"{_text(cell['reason'])}."
+            f"Not run (unavailable when the study ran): {_text(cell['algorithm'])} on {_text(cell['task'])}"
+            + (f" ({_text(cell['setting'])})" if cell.get("setting") else "")
+            + f": {_text(cell['reason'])}."
         )
     if data.original is not None and len(data.original):
         counts = data.original.groupby("algorithm")["seed"].nunique()
@@ -603,7 +614,7 @@ def summary(
     if checkpoints is not None and len(checkpoints):
         lines += [
             "Mean batch return at some iterations, mean across seeds [95 % bootstrap interval], and the paired difference "
-            f"to {_reference_text(data)} over the seeds both have (checkpoints.csv):",
+            f"to {_reference_text(data, checkpoints)} over the seeds both have (checkpoints.csv):",
             "",
             _markdown(
                 checkpoints,
@@ -615,7 +626,7 @@ def summary(
                     "seeds": lambda r: r["seeds"],
                     "mean [95 % c.i.]": lambda r: _interval(r["mean"], r["low"], r["high"]),
                     "width": lambda r: _number(r["width"]),
-                    "paired with": lambda r: "" if pd.isna(r["paired_with"]) else _text(r["paired_with"]),
+                    "paired with": _paired_with,
                     "difference, paired [95 % c.i.]": lambda r: (
                         ""
                         if pd.isna(r["paired_difference"])

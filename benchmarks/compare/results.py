@@ -535,21 +535,28 @@ COPIED_FILES = (*CHECKED_FILES, "info.json")
 
 def record_commands(record: dict[str, Any]) -> list[str]:
     """:return: the ``run`` commands that wrote a study folder's runs, oldest first (``commands``, else ``command``)"""
-    commands = record.get("commands")
-    return list(commands) if commands else ([record["command"]] if record.get("command") else [])
+    commands = list(record.get("commands") or [])
+    if record.get("command") and record["command"] not in commands:
+        commands.append(record["command"])
+    return commands
+
+
+def _last_use(values: list[Any]) -> list[Any]:
+    """``values`` without repeats, each where it comes last (a command run again moves to the end)."""
+    return list(reversed(dict.fromkeys(reversed(values))))
 
 
 def merge_records(older: dict[str, Any], newer: dict[str, Any]) -> dict[str, Any]:
     """
     The record of a study folder that holds the runs of two records of one study and budget: ``newer``'s fields,
     with the algorithms, tasks, settings, seeds, runs and fingerprints of both, and ``older``'s unavailable cells
-    that ``newer`` neither ran nor found unavailable; ``commands`` lists the ``run`` commands of both, the older
-    first. Algorithms, tasks, settings and seeds come in the named
+    (algorithm, task and setting) that ``newer`` neither ran nor found unavailable; ``commands`` lists the ``run``
+    commands of both, each at its last use (the newest last). Algorithms, tasks, settings and seeds come in the named
     study's own order (its tables' seed order, so that a study run in parts lists them as one run would), any
     others after them in the order the records give (``older``'s first).
     """
     merged = dict(newer)
-    merged["commands"] = list(dict.fromkeys([*record_commands(older), *record_commands(newer)]))
+    merged["commands"] = _last_use([*record_commands(older), *record_commands(newer)])
     study = STUDIES.get(str(newer.get("study")))
     canonical: dict[str, list[Any]] = {}
     if study is not None:
@@ -564,9 +571,20 @@ def merge_records(older: dict[str, Any], newer: dict[str, Any]) -> dict[str, Any
         order = {value: position for position, value in enumerate(canonical.get(key, []))}
         merged[key] = sorted(values, key=lambda value: (0, order[value]) if value in order else (1, values.index(value)))
     merged["fingerprints"] = {**older.get("fingerprints", {}), **newer.get("fingerprints", {})}
-    covered = {(a, t) for a in newer.get("algorithms", []) for t in newer.get("tasks", [])}
-    covered |= {(c["algorithm"], c["task"]) for c in newer.get("unavailable", [])}
-    kept = [c for c in older.get("unavailable", []) if (c["algorithm"], c["task"]) not in covered]
+    # a cell is an algorithm on a task in a setting (each setting may have its own zoo file); cells recorded without
+    # their setting (older records) count as covered by any setting
+    covered = {
+        (a, t, s) for a in newer.get("algorithms", []) for t in newer.get("tasks", []) for s in newer.get("settings", [])
+    }
+    covered |= {(c["algorithm"], c["task"], c.get("setting")) for c in newer.get("unavailable", [])}
+    covered_any_setting = {(a, t) for a, t, _ in covered}
+
+    def still_open(cell: dict[str, Any]) -> bool:
+        if cell.get("setting") is None:
+            return (cell["algorithm"], cell["task"]) not in covered_any_setting
+        return (cell["algorithm"], cell["task"], cell["setting"]) not in covered
+
+    kept = [c for c in older.get("unavailable", []) if still_open(c)]
     merged["unavailable"] = [*kept, *newer.get("unavailable", [])]
     return merged
 

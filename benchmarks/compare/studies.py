@@ -370,6 +370,26 @@ class Unavailable:
     reason: str
 
 
+def _chosen_settings(study: Study, settings: Iterable[str] | None, algos: Iterable[str] | None) -> tuple[str, ...]:
+    """
+    :return: the names of the settings to run (default: all the study's)
+    :raises ValueError: for an unknown name, or a setting named that runs none of the algorithms named
+    """
+    names = [setting.name for setting in study.settings]
+    chosen = tuple(settings) if settings else tuple(names)
+    for name in chosen:
+        check_choice(f"settings of {study.name}", name, names)
+    if settings and algos:  # a setting named on purpose with only algorithms it does not run: say so
+        algos = list(algos)
+        for setting in study.settings:
+            if setting.name in chosen and setting.algorithms is not None and not set(setting.algorithms) & set(algos):
+                raise ValueError(
+                    f"settings: {setting.name!r} of {study.name} runs only {list(setting.algorithms)}, "
+                    f"not the algorithms given ({algos})"
+                )
+    return chosen
+
+
 def expand(
     study: Study,
     budget_name: str,
@@ -392,10 +412,7 @@ def expand(
     :raises ValueError: for an unknown budget, task, algorithm or setting, before any work is done
     """
     check_choice("budget", budget_name, list(study.budgets))
-    names = [setting.name for setting in study.settings]
-    chosen_settings = tuple(settings) if settings else tuple(names)
-    for name in chosen_settings:
-        check_choice(f"settings of {study.name}", name, names)
+    chosen_settings = _chosen_settings(study, settings, algos)
     budget = study.budgets[budget_name]
     chosen_tasks = tuple(tasks) if tasks else (budget.tasks or study.tasks)
     chosen_algos = tuple(algos) if algos else study.algorithms
