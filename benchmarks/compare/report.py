@@ -193,7 +193,7 @@ def aggregate_table(data: StudyData, final: pd.DataFrame) -> pd.DataFrame:
 
 
 #: the iterations of the checkpoint table (those a study has)
-CHECKPOINTS = (1, 10, 50, 100, 200, 300, 400, 500)
+CHECKPOINTS = (1, 10, 50, 100, 200, 300, 400, 500, 1000, 2000, 5000)  # fig5.7 runs 1000 (reduced) or 5000 (thesis)
 CHECKPOINT_COLUMNS = [
     "task",
     "setting",
