@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from benchmarks.compare import results
+from benchmarks.compare import results, studies
 
 #: the columns of :func:`run_costs`
 COST_COLUMNS = ["study", "budget", "algorithm", "task", "setting", "runs", "missing", "median_s", "max_s", "core_hours"]
@@ -73,7 +73,7 @@ def cost_table(folders: Sequence[Path], cores: Sequence[int] = (1, 16, 64)) -> s
     :return: the table
     """
     frames = [run_costs(Path(folder)) for folder in folders]
-    header = ["study", "algorithm", "task", "finished", "missing", "median run", "longest", "core-hours"]
+    header = ["study", "algorithm (setting)", "task", "finished", "missing", "median run", "longest", "core-hours"]
     header += [f"on {k} cores" for k in cores]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
 
@@ -82,7 +82,9 @@ def cost_table(folders: Sequence[Path], cores: Sequence[int] = (1, 16, 64)) -> s
 
     for frame in frames:
         for row in frame.itertuples(index=False):
-            cells = [f"{row.study} ({row.budget})", str(row.algorithm), str(row.task), str(row.runs), str(row.missing)]
+            default = row.setting == studies.DEFAULT_SETTING.name
+            algorithm = str(row.algorithm) if default else f"{row.algorithm}, {row.setting}"
+            cells = [f"{row.study} ({row.budget})", algorithm, str(row.task), str(row.runs), str(row.missing)]
             cells += [f"{row.median_s:.0f} s", f"{row.max_s:.0f} s", hours(row.core_hours)]
             lines.append("| " + " | ".join(cells + [""] * len(cores)) + " |")
         if len(frame):
