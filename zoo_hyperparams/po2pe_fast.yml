@@ -122,9 +122,10 @@ RllabHalfCheetah-v5:
   gamma: 1.0
 
 # Table B.5 (Hopper) with n = 5 episodes a batch and a memory of C = 5 batches (the Cartpole's change; h = R as the
-# table). The best of what was screened, not competitive: on the native vector env at 1M steps
+# table). Not competitive, and not better than the thesis's settings: on the native vector env at 1M steps
 # (docs/beyond-the-thesis.md, "Where it still falls short") 130 on seed 0 against the reference's 74 [66, 82]
-# (seeds 0, 1) and 87 [77, 98] with h = R^2; modern TRPO ends at 366. Its peers runs: docs/beyond-the-thesis.md.
+# (seeds 0, 1) and 87 [77, 98] with h = R^2; in the six-task peers study (one env, seeds 0, 3, 11) 88.3 [33.4, 164.2]
+# against the reference's 104 [88, 122] and modern TRPO's 366 [364, 370]. No screened change helps on this task.
 RllabHopper-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
