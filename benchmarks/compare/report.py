@@ -454,10 +454,10 @@ def _algo(name: str) -> str:
 
 def _reference_text(data: StudyData, checkpoints: pd.DataFrame) -> str:
     """What the checkpoint table's differences subtract, for the summary's sentence (from the rows it has)."""
-    text = _algo(data.reference)
-    for setting in dict.fromkeys(checkpoints["paired_setting"].dropna()):
-        text += f" (and, for {text}'s other settings, to {text} in setting {_text(setting)})"
-    return text
+    name, paired = _algo(data.reference), checkpoints["paired_setting"].dropna()
+    if not len(paired):
+        return name
+    return f"{name} (and, for {name}'s other settings, to {name} in setting {_text(paired.iloc[0])})"
 
 
 def _paired_with(row: pd.Series) -> str:

@@ -567,9 +567,9 @@ def merge_records(older: dict[str, Any], newer: dict[str, Any]) -> dict[str, Any
             seeds=list(study.seeds),
         )
     for key in ("algorithms", "tasks", "settings", "seeds", "runs"):
-        values = list(dict.fromkeys([*older.get(key, []), *newer.get(key, [])]))
+        given = {value: position for position, value in enumerate(dict.fromkeys([*older.get(key, []), *newer.get(key, [])]))}
         order = {value: position for position, value in enumerate(canonical.get(key, []))}
-        merged[key] = sorted(values, key=lambda value: (0, order[value]) if value in order else (1, values.index(value)))
+        merged[key] = sorted(given, key=lambda value: (0, order[value]) if value in order else (1, given[value]))
     merged["fingerprints"] = {**older.get("fingerprints", {}), **newer.get("fingerprints", {})}
     # a cell is an algorithm on a task in a setting (each setting may have its own zoo file); cells recorded without
     # their setting (older records) count as covered by any setting
