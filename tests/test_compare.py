@@ -170,7 +170,11 @@ def test_study_settings_reach_the_entries() -> None:
     entries = {spec.setting: spec.entry for spec in specs}
     assert entries["n=50, J=2"]["n_episodes"] == 50 and entries["n=50, J=2"]["inner_iterations"] == 2
     assert entries["n=11, J=10"]["n_episodes"] == 11 and entries["n=11, J=10"]["inner_iterations"] == 10
-    assert len({spec.run_id for spec in specs}) == len(specs) == 6
+    assert len({spec.run_id for spec in specs}) == len(specs) == 10
+    # the J > 1 cells twice: the equations, and the original's float32 limit on the start of a step
+    limited = entries["n=11, J=2, float32 start"]
+    assert limited["inner_iterations"] == 2 and limited["max_start_log_divergence"] == pytest.approx(44.3614195)
+    assert "max_start_log_divergence" not in entries["n=11, J=2"] and "max_start_log_divergence" not in entries["n=11, J=1"]
     power, _ = studies.expand(studies.get("fig5.8"), "smoke", seeds=[0])
     assert sorted(spec.entry["power"] for spec in power) == [0.1, 0.5, 1.0, 2.0, 4.0]
 

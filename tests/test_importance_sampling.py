@@ -71,6 +71,26 @@ def test_equal_stds_reduce_to_the_notes_formula():
     assert float(closed) == pytest.approx(3 * (mu_p - mu_nu) ** 2 / sigma**2, rel=1e-12)
 
 
+def test_penalty_integral_is_smallest_behind_the_target():
+    # With one shared σ and q_k ≠ p (inner iteration j ≥ 2 with C = 1: q_k is the ν_j that collected the batch), the
+    # per-state integral c(μ_ν) = ∫ p^4 / (q_k q_ν²) is exp((Δ_k² + 2 Δ_k Δ_ν + 3 Δ_ν²) / σ²) with Δ = μ − μ_p: its
+    # minimiser over μ_ν lies on the far side of the target, Δ_ν = −Δ_k / 3 (docs/chapter5.md, claim 7). Checked by
+    # quadrature on a grid of μ_ν, independently of the closed form.
+    sigma, mu_p, mu_k = 0.37, 0.2, 0.7
+    grid = np.linspace(mu_p - 0.6, mu_p + 0.6, 241)
+    numeric = np.array([math.log(quad_penalty_integral(mu_p, sigma, mu_k, sigma, m, sigma, 2.0)) for m in grid])
+    best = grid[int(np.argmin(numeric))]
+    assert best == pytest.approx(mu_p - (mu_k - mu_p) / 3, abs=grid[1] - grid[0])
+    assert numeric.min() == pytest.approx(2 * (mu_k - mu_p) ** 2 / (3 * sigma**2), rel=1e-4)
+    log_s = t([math.log(sigma)])
+    closed = log_gaussian_penalty_integral(t([mu_p]), log_s, t([mu_k]), log_s, t([best]), log_s, 2.0)
+    assert float(closed) == pytest.approx(numeric.min(), rel=1e-6)
+    # at the target itself the integral is larger than at the minimiser: a step that minimises the confidence term
+    # from ν_j = q_k passes the target
+    at_target = math.log(quad_penalty_integral(mu_p, sigma, mu_k, sigma, mu_p, sigma, 2.0))
+    assert at_target > numeric.min() + 0.1
+
+
 def test_product_over_dimensions():
     rng = np.random.default_rng(1)
     a = 4

@@ -5,10 +5,12 @@ import os
 
 import gymnasium as gym
 import numpy as np
+import pandas as pd
 import pytest
 import torch as th
 import yaml
 from gymnasium import spaces
+from stable_baselines3.common.logger import configure
 
 from sb3_po2pe import PO2PE
 from sb3_po2pe.common.memory import Batch, BatchMemory
@@ -20,6 +22,7 @@ from sb3_po2pe.po2pe.offline_optimisation import (
     RenyiBoundObjective,
     optimise_offline,
 )
+from sb3_po2pe.zoo.callbacks import StopTrainingOnMaxIterations
 
 OBS_DIM, ACT_DIM = 3, 2
 
@@ -30,8 +33,14 @@ def make_policy(learn_std: bool = False, bias: bool = False) -> GaussianPolicy:
     return GaussianPolicy(obs_space, act_space, net_arch=[], with_bias=bias, learn_std=learn_std, log_std_init=-0.5)
 
 
-def make_objective(seed=0, learn_std=False, bias=False, n_batches=1, objective_class=LinearRenyiBoundObjective):
-    """A memory from policies near the target, observations of unequal scales (where the metric matters)."""
+def make_objective(
+    seed=0, learn_std=False, bias=False, n_batches=1, objective_class=LinearRenyiBoundObjective, target_shift=0.0
+):
+    """
+    A memory from policies near the target, observations of unequal scales (where the metric matters); with
+    ``target_shift`` the target moves away from the policy that collected the last batch by a random vector of that
+    scale (as at an inner iteration j >= 2).
+    """
     rng = np.random.default_rng(seed)
     n_weights = ACT_DIM * OBS_DIM + (ACT_DIM if bias else 0)
     target = rng.normal(scale=0.3, size=n_weights)
@@ -58,7 +67,8 @@ def make_objective(seed=0, learn_std=False, bias=False, n_batches=1, objective_c
             )
         )
     start = memory.batches[-1].parameters.copy()
-    objective = objective_class(make_policy(learn_std, bias), memory, start, np.full(ACT_DIM, -0.5), alpha=2.0, delta=0.9)
+    target = start + target_shift * np.random.default_rng(seed + 100).normal(size=start.shape[0])
+    objective = objective_class(make_policy(learn_std, bias), memory, target, np.full(ACT_DIM, -0.5), alpha=2.0, delta=0.9)
     return objective, th.as_tensor(start)
 
 
@@ -188,11 +198,78 @@ def test_the_fast_cartpole_configuration_learns():
         (dict(step_rule="steepest"), "step_rule"),
         (dict(step_rule="bound", max_log_divergence_per_step=0.2), "max_log_divergence_per_step"),
         (dict(estimator="pdis", direction="natural"), "direction"),
+        (dict(max_start_log_divergence=0.0), "max_start_log_divergence"),
+        (dict(max_start_log_divergence=float("inf")), "max_start_log_divergence"),
+        (dict(max_start_log_divergence="44"), "max_start_log_divergence"),
     ],
 )
 def test_bad_variant_settings_fail_at_construction(kwargs, name):
     with pytest.raises(ValueError, match=name):
         PO2PE("LinearPolicy", "RllabCartPole-v0", **kwargs)
+
+
+def test_start_limit_takes_no_step_from_a_far_start():
+    objective, start = make_objective(target_shift=0.03)
+    log_d = float(objective.evaluate(start)[0].log_divergence)
+    assert log_d > 1.0  # the start is away from the target
+    free = optimise_offline(objective, start, step_size=1.0)
+    assert free.n_steps == 1 and not free.start_too_far
+    stopped = optimise_offline(objective, start, step_size=1.0, max_start_log_divergence=log_d / 2)
+    assert stopped.n_steps == 0 and stopped.start_too_far and th.equal(stopped.parameters, start.to(th.float64))
+    above = optimise_offline(objective, start, step_size=1.0, max_start_log_divergence=2 * log_d)
+    assert not above.start_too_far and th.equal(above.parameters, free.parameters)
+
+
+def test_start_limit_stops_the_bound_rule_at_the_first_point_beyond_it():
+    # from the target (log D = 0) one bound step reaches log D ≈ 1: with a limit of 0.5 the second step does not start
+    objective, start = make_objective()
+    assert float(objective.evaluate(start)[0].log_divergence) == pytest.approx(0.0, abs=1e-9)
+    one = optimise_offline(objective, start, step_size=0.2, step_rule="bound", max_offline_iterations=1)
+    assert one.n_steps == 1 and float(objective.evaluate(one.parameters)[0].log_divergence) > 0.5
+    free = optimise_offline(objective, start, step_size=0.2, step_rule="bound")
+    assert free.n_steps > 1 and not free.start_too_far
+    limited = optimise_offline(objective, start, step_size=0.2, step_rule="bound", max_start_log_divergence=0.5)
+    assert limited.n_steps == 1 and limited.start_too_far and th.equal(limited.parameters, one.parameters)
+
+
+def test_start_limit_changes_nothing_with_one_inner_iteration_and_one_batch():
+    # with J = C = 1 every update starts at the target with the target's own batch: log D = 0 at the start
+    def parameters(limit):
+        model = PO2PE("LinearPolicy", gym.make("RllabCartPole-v0"), n_episodes=3, seed=0, max_start_log_divergence=limit)
+        model.learn(total_timesteps=600)
+        return model._behavioural_parameters()
+
+    assert np.array_equal(parameters(None), parameters(po2pe_module.LOG_FLOAT32_MAX / 2))
+
+
+@pytest.mark.parametrize("limit,learns", [(None, False), (po2pe_module.LOG_FLOAT32_MAX / 2, True)])
+def test_two_inner_iterations_learn_only_with_the_original_start_limit(limit, learns, tmp_path):
+    """
+    Table B.8 (n = 11) with J = 2 and C = 1: by the equations the second inner step minimises a bound ruled by its
+    confidence term, whose minimiser lies behind the target, and the policy unlearns (batch returns near 35 after 30
+    outer iterations, below the zero policy's ~80); with the original's float32 limit most second inner iterations
+    take no step and it learns (573 over the last two batches on this seed; benchmarks/inner_iterations.py,
+    docs/chapter5.md claim 7).
+    """
+    model = PO2PE(
+        "LinearPolicy",
+        gym.make("RllabCartPole-v0"),
+        n_episodes=11,
+        delta=0.75,
+        inner_iterations=2,
+        policy_kwargs=dict(log_std_init=-1.0),
+        max_start_log_divergence=limit,
+        seed=0,
+    )
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(total_timesteps=10**9, callback=StopTrainingOnMaxIterations(60))
+    returns = np.mean([info["r"] for info in model.ep_info_buffer][-22:])
+    assert (returns > 300.0) if learns else (returns < 150.0)
+    # the limit shows in the log: some updates stopped by it, all of them second inner iterations (none without it)
+    progress = pd.read_csv(tmp_path / "progress.csv")
+    stopped = progress["train/start_too_far"].to_numpy()
+    assert len(stopped) == 60 and set(np.unique(stopped)) <= {0, 1}
+    assert (stopped[::2] == 0).all() and ((stopped[1::2] == 1).sum() >= 5 if learns else (stopped == 0).all())
 
 
 def test_natural_direction_needs_a_linear_mean():

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from benchmarks.compare import algorithms, zoo_settings
+from sb3_po2pe.common.importance_sampling import LOG_FLOAT32_MAX
 from sb3_po2pe.common.validation import check_choice
 
 #: seeds of Tables B.1-B.4 (the first 10 are those of Tables B.5-B.8 and B.10)
@@ -166,12 +167,20 @@ def _figure(name: str, figure: str, title: str, algos: tuple[str, ...], task: st
     return Study(name, title, algos, (task,), tuple(seeds), figure=figure, **kw)
 
 
-def _batch_setting(n: int, inner: int) -> Setting:
+def _batch_setting(n: int, inner: int, float32_start: bool = False) -> Setting:
+    """
+    Figure 5.7's cell of batch size ``n`` and ``inner`` inner iterations; with ``float32_start`` PO²PE also takes no
+    step from a start whose log D exceeds ``LOG_FLOAT32_MAX / 2``, as the original's float32 code did (its NaN
+    gradient; ``max_start_log_divergence``, docs/chapter5.md claim 7).
+    """
     confs = {algo: f"{algo}_cartpole_n{n}.yml" for algo in ("po2pe", "pois", "trpo", "trpo_episodes")}
+    overrides: dict[str, Any] = {"inner_iterations": inner}
+    if float32_start:
+        overrides["max_start_log_divergence"] = LOG_FLOAT32_MAX / 2
     return Setting(
-        f"n={n}, J={inner}",
+        f"n={n}, J={inner}" + (", float32 start" if float32_start else ""),
         conf=confs,
-        overrides={"po2pe": {"inner_iterations": inner}},
+        overrides={"po2pe": overrides},
         algorithms=None if inner == 1 else ("po2pe",),
         original=f"n={n},J={inner}",
         panel=f"n={n}",
@@ -214,7 +223,14 @@ STUDIES: dict[str, Study] = {
             THESIS,
             "RllabCartPole-v0",
             THESIS_SEEDS[:10],
-            settings=tuple(_batch_setting(n, inner) for n in (50, 11) for inner in (1, 2, 10)),
+            settings=tuple(
+                setting
+                for n in (50, 11)
+                for inner in (1, 2, 10)
+                for setting in (
+                    (_batch_setting(n, inner),) if inner == 1 else (_batch_setting(n, inner), _batch_setting(n, inner, True))
+                )
+            ),
             budgets={**ITERATION_BUDGETS, "reduced": Budget("reduced", max_iterations=1000, n_seeds=5)},
         ),
         _figure(

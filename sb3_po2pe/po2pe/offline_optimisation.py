@@ -470,6 +470,7 @@ class OfflineResult:
     n_steps: int  #: gradient steps taken
     n_halvings: int  #: rejected candidate steps, over all steps (each halved, but the last when all are rejected)
     last_fraction: float  #: ε of the last accepted step (0 when none)
+    start_too_far: bool = False  #: the steps stopped at a point whose log D exceeded ``max_start_log_divergence``
 
 
 def _acceptance(
@@ -505,6 +506,7 @@ def optimise_offline(
     max_halvings: int = 30,
     step_search: str = "halving",
     direction: str = "gradient",
+    max_start_log_divergence: float | None = None,
 ) -> OfflineResult:
     """
     Normalised gradient descent on the bound (thesis §4.4): ``θ' = θ - ε · ε0 · ∇L / ‖∇L‖`` with ε = 1
@@ -534,6 +536,8 @@ def optimise_offline(
     :param max_halvings: halvings allowed per step
     :param step_search: ``"halving"`` or ``"bisection"`` (not with ``"bound"``)
     :param direction: ``"gradient"`` or ``"natural"``
+    :param max_start_log_divergence: when set, no step starts from a point whose ``log D`` exceeds it (the original
+        float32 code's NaN gradient above ``LOG_FLOAT32_MAX / 2``; :class:`~sb3_po2pe.po2pe.PO2PE`); None: no limit
     :raises ValueError: on an unknown rule, search or direction, bisection with the bound rule, or a natural
         gradient the objective cannot compute
     """
@@ -549,9 +553,13 @@ def optimise_offline(
     initial: BoundTerms | None = None
     n_steps = n_halvings = 0
     last_fraction = 0.0
+    start_too_far = False
     for _ in range(1 if step_rule == "divergence" else max_offline_iterations):
         terms, grad = objective.evaluate(current, with_grad=True)
         initial = terms if initial is None else initial
+        if max_start_log_divergence is not None and not bool(terms.log_divergence <= max_start_log_divergence):
+            start_too_far = True
+            break
         assert grad is not None
         if direction == "natural":
             assert natural_gradient is not None
@@ -581,4 +589,4 @@ def optimise_offline(
         n_steps += 1
         last_fraction = fraction
     assert initial is not None
-    return OfflineResult(current, initial, n_steps, n_halvings, last_fraction)
+    return OfflineResult(current, initial, n_steps, n_halvings, last_fraction, start_too_far)

@@ -55,7 +55,10 @@ class PO2PE(EpisodicAlgorithm):
     :param n_episodes: n, complete episodes per batch
     :param capacity: C, batches kept in the memory (the mixture Φ of eq. 4.5 has C components once full;
         optimisation starts only once the memory is full, as in the original implementation)
-    :param inner_iterations: J, inner (evaluation) iterations per outer (optimisation) iteration
+    :param inner_iterations: J, inner (evaluation) iterations per outer (optimisation) iteration. With J > 1 and the
+        equations as written, the steps j >= 2 minimise a bound ruled by its confidence term, whose minimiser lies
+        behind the target, and on the Cartpole the policy unlearns; the original's float32 limit
+        (``max_start_log_divergence=LOG_FLOAT32_MAX / 2``) learns, more slowly than J = 1 (docs/chapter5.md, claim 7)
     :param max_offline_iterations: gradient steps per inner iteration with ``step_rule="bound"``
     :param delta: δ in (0, 1), confidence of the bound; larger δ gives a smaller penalty
     :param alpha: α > 1, order of the moment (and of the Rényi divergence); 2 in the thesis
@@ -74,6 +77,13 @@ class PO2PE(EpisodicAlgorithm):
     :param max_log_divergence_per_step: beyond the thesis: when set, the threshold is this value times the
         length of the longest episode in the memory (``log D`` grows with the episode length for the same
         per-step change), replacing ``max_log_divergence``
+    :param max_start_log_divergence: when set, no offline step starts from a behavioural policy whose ``log D`` exceeds
+        it (the update keeps ν). The original float32 implementation had such a limit without saying so: its gradient
+        of the bound is NaN, and it took no step, when ``log D`` at the start is above half the log of the float32
+        maximum (≈ 44.36, :data:`~sb3_po2pe.common.importance_sampling.LOG_FLOAT32_MAX` / 2; in its logs every
+        finite-bound inner iteration without a step starts above it). It only matters where ν can start away from the
+        target: inner iterations ``j >= 2`` (``inner_iterations > 1``) or ``capacity > 1``; with J = C = 1, ``log D`` is 0
+        at the start. None (default): no limit, the equations as the thesis writes them (docs/chapter5.md, claim 7)
     :param step_search: ``"halving"`` (default, the reference behaviour) or, beyond the thesis, ``"bisection"``:
         refine the halved step by bisection to (nearly) the largest one within the threshold
     :param direction: ``"gradient"`` (default, the thesis) or, beyond the thesis, ``"natural"``: precondition the
@@ -116,6 +126,7 @@ class PO2PE(EpisodicAlgorithm):
         step_rule: str = "divergence",
         max_log_divergence: float = LOG_FLOAT32_MAX,
         max_log_divergence_per_step: float | None = None,
+        max_start_log_divergence: float | None = None,
         step_search: str = "halving",
         direction: str = "gradient",
         confidence: str = "cantelli",
@@ -144,6 +155,7 @@ class PO2PE(EpisodicAlgorithm):
             step_rule=step_rule,
             max_log_divergence=max_log_divergence,
             max_log_divergence_per_step=max_log_divergence_per_step,
+            max_start_log_divergence=max_start_log_divergence,
             step_search=step_search,
             direction=direction,
             confidence=confidence,
@@ -177,6 +189,7 @@ class PO2PE(EpisodicAlgorithm):
         self.step_rule = step_rule
         self.max_log_divergence = float(max_log_divergence)
         self.max_log_divergence_per_step = None if max_log_divergence_per_step is None else float(max_log_divergence_per_step)
+        self.max_start_log_divergence = None if max_start_log_divergence is None else float(max_start_log_divergence)
         self.step_search = step_search
         self.direction = direction
         self.confidence = confidence
@@ -358,8 +371,10 @@ class PO2PE(EpisodicAlgorithm):
             max_halvings=self.max_halvings,
             step_search=self.step_search,
             direction=self.direction,
+            max_start_log_divergence=self.max_start_log_divergence,
         )
         self._set_behavioural_parameters(result.parameters.numpy())
+        self.logger.record("train/start_too_far", int(result.start_too_far))
         self._record_optimisation_outcome(result.n_steps > 0, self._no_step_cause(result, threshold))
         # report on the float32 parameters that will really act
         final_vector = th.as_tensor(self._behavioural_parameters(), dtype=th.float64)
@@ -445,6 +460,14 @@ def check_hyperparameters(**values: Any) -> None:
     per_step = values.get("max_log_divergence_per_step")
     if per_step is not None and not (check_real("max_log_divergence_per_step", per_step) > 0.0 and math.isfinite(per_step)):
         raise ValueError(f"max_log_divergence_per_step must be None or a finite number > 0, got {per_step!r}")
+    start_limit = values.get("max_start_log_divergence")
+    if start_limit is not None and not (
+        check_real("max_start_log_divergence", start_limit) > 0.0 and math.isfinite(start_limit)
+    ):
+        raise ValueError(
+            "max_start_log_divergence must be None or a finite number > 0 (the original's float32 limit: LOG_FLOAT32_MAX / 2 "
+            f"≈ 44.36), got {start_limit!r}"
+        )
     check_choice("step_search", values.get("step_search", "halving"), STEP_SEARCHES)
     if values.get("step_search") == "bisection" and values["step_rule"] == "bound":
         raise ValueError("step_search: 'bisection' needs a divergence threshold (step_rule 'divergence' or 'trust_region')")
