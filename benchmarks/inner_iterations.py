@@ -31,7 +31,6 @@ import torch as th
 import sb3_po2pe.envs  # noqa: F401  (registers the Rllab* tasks)
 from sb3_po2pe import PO2PE
 from sb3_po2pe.common.importance_sampling import LOG_FLOAT32_MAX
-from sb3_po2pe.po2pe.offline_optimisation import bound_objective
 from sb3_po2pe.zoo.callbacks import StopTrainingOnMaxIterations
 
 
@@ -42,21 +41,9 @@ class _Tracing(PO2PE):
 
     def _optimise(self) -> None:
         """The offline step of PO2PE, with the parameters before and after it and the bound's parts at the start."""
-        assert self._target_parameters is not None and self._target_log_std is not None and self._last_batch is not None
+        assert self._target_parameters is not None and self._last_batch is not None
         before = self._behavioural_parameters()
-        objective = bound_objective(
-            self._float64_policy(),
-            self.memory,
-            self._target_parameters,
-            self._target_log_std,
-            alpha=self.alpha,
-            delta=self.delta,
-            penalization=self.penalization,
-            confidence=self.confidence,
-            power=self.power,
-            shift_return=self.shift_return,
-        )
-        start, _ = objective.evaluate(th.as_tensor(before, dtype=th.float64))
+        start, _ = self._bound_objective().evaluate(th.as_tensor(before, dtype=th.float64))
         super()._optimise()
         self.rows.append(
             dict(

@@ -332,8 +332,8 @@ class PO2PE(EpisodicAlgorithm):
         self.logger.record("train/n_updates", self._n_updates)
         self.logger.record("train/outer_iteration", self._outer_iteration)
 
-    def _optimise(self) -> None:
-        """Move the behavioural policy ν down the bound L_i (Theorem 4.4.1) and log what happened."""
+    def _bound_objective(self) -> BoundObjective:
+        """The bound L_i (Theorem 4.4.1) of the current target on the memory, as a function of ν (IS or PDIS)."""
         assert self._target_parameters is not None and self._target_log_std is not None
         policy, memory, target, target_log_std = (
             self._float64_policy(),
@@ -349,11 +349,13 @@ class PO2PE(EpisodicAlgorithm):
             power=self.power,
             shift_return=self.shift_return,
         )
-        objective: BoundObjective = (
-            PerDecisionBoundObjective(policy, memory, target, target_log_std, gamma=self.gamma, **options)
-            if self.estimator == "pdis"
-            else bound_objective(policy, memory, target, target_log_std, **options)
-        )
+        if self.estimator == "pdis":
+            return PerDecisionBoundObjective(policy, memory, target, target_log_std, gamma=self.gamma, **options)
+        return bound_objective(policy, memory, target, target_log_std, **options)
+
+    def _optimise(self) -> None:
+        """Move the behavioural policy ν down the bound L_i (Theorem 4.4.1) and log what happened."""
+        objective = self._bound_objective()
         if not objective.informative:
             self.logger.record("train/skipped", 1)
             return
