@@ -99,6 +99,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     "n3_C5": ("n = 3, C = 5", dict(n_episodes=3, capacity=5)),
     "n5_C5_delta0.75": ("n = 5, C = 5, δ = 0.75", dict(n_episodes=5, capacity=5, delta=0.75)),
     "n5_C5_power2": ("n = 5, C = 5, h = R^2", dict(n_episodes=5, capacity=5, power=2.0)),
+    "n5_C5_power2_cv": (
+        "n = 5, C = 5, h = R^2, control variate (ρ-weighted, least-squares b)",
+        dict(n_episodes=5, capacity=5, power=2.0, control_variate=True),
+    ),
     "n5_C5_shift": ("n = 5, C = 5, h = R - min R", dict(n_episodes=5, capacity=5, shift_return=True)),
     "n5_C5_pdis": ("n = 5, C = 5, per-decision importance sampling", dict(n_episodes=5, capacity=5, estimator="pdis")),
     "n5_C5_learn_std": ("n = 5, C = 5, learnable log-std", dict(n_episodes=5, capacity=5, policy_kwargs=dict(learn_std=True))),
@@ -121,6 +125,50 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     "n20_threshold300_power2": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2",
         dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True),
+    ),
+    "n20_threshold300_power3": (
+        "n = 20, max_log_divergence = 300, h = (R - min R)^3",
+        dict(n_episodes=20, max_log_divergence=300.0, power=3.0, shift_return=True),
+    ),
+    "n20_threshold300_power4": (
+        "n = 20, max_log_divergence = 300, h = (R - min R)^4",
+        dict(n_episodes=20, max_log_divergence=300.0, power=4.0, shift_return=True),
+    ),
+    "n20_threshold300_power2_cv": (
+        "n = 20, max_log_divergence = 300, h = (R - min R)^2, control variate (mean baseline)",
+        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True, control_variate=True),
+    ),
+    "n20_threshold300_cv": (
+        "n = 20, max_log_divergence = 300, control variate (mean baseline)",
+        dict(n_episodes=20, max_log_divergence=300.0, control_variate=True),
+    ),
+    "n10_threshold300_power2_cv": (
+        "n = 10, max_log_divergence = 300, h = (R - min R)^2, control variate (mean baseline)",
+        dict(n_episodes=10, max_log_divergence=300.0, power=2.0, shift_return=True, control_variate=True),
+    ),
+    "n20_threshold300_power2_bisection": (
+        "n = 20, max_log_divergence = 300, h = (R - min R)^2, step to the threshold by bisection",
+        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True, step_search="bisection"),
+    ),
+    "n20_threshold400_power2": (
+        "n = 20, max_log_divergence = 400, h = (R - min R)^2",
+        dict(n_episodes=20, max_log_divergence=400.0, power=2.0, shift_return=True),
+    ),
+    "n30_threshold300_power2": (
+        "n = 30, max_log_divergence = 300, h = (R - min R)^2",
+        dict(n_episodes=30, max_log_divergence=300.0, power=2.0, shift_return=True),
+    ),
+    "n20_threshold300_power2_gamma0.99": (
+        "n = 20, max_log_divergence = 300, h = (R - min R)^2, R discounted with γ = 0.99 (modern TRPO's)",
+        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True, gamma=0.99),
+    ),
+    "n20_threshold300_power2_gamma0.995": (
+        "n = 20, max_log_divergence = 300, h = (R - min R)^2, R discounted with γ = 0.995",
+        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True, gamma=0.995),
+    ),
+    "n10_threshold300_power2": (
+        "n = 10, max_log_divergence = 300, h = (R - min R)^2",
+        dict(n_episodes=10, max_log_divergence=300.0, power=2.0, shift_return=True),
     ),
     "n20_threshold600": ("n = 20, max_log_divergence = 600", dict(n_episodes=20, max_log_divergence=600.0)),
     "n20_threshold1000": ("n = 20, max_log_divergence = 1000", dict(n_episodes=20, max_log_divergence=1000.0)),

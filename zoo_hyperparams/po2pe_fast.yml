@@ -59,7 +59,9 @@ RllabMountainCar-v0:
 # (docs/beyond-the-thesis.md): 78 [73, 82] against 69 [43, 85] for n = 10 (one seed of five stalled at 17) and 28
 # for the reference. h = (R - min R)^2 (power 2): on the native vector env, seeds 0 and 1, 1M steps, 83 (83, 83)
 # against 81 (80, 82) with power 1, 80 reached after 591k steps against 778k; PDIS (18), a threshold of 600 (3)
-# and n = 10, C = 2 (51) were worse on seed 0.
+# and n = 10, C = 2 (51) were worse on seed 0. The control variate (control_variate: true) with n = 10 gave 85.0
+# [82.5, 87.3] against this entry's 75.7 on the native env (6 seeds), but on one env (seeds 0, 3, 11) 63.1 against
+# 83.2 (seed 3 stalled); with n = 20 it did not help on one env either: not adopted.
 RllabSwimmer-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"

@@ -459,6 +459,39 @@ def renyi_bound_from_products(
     return BoundTerms(log_bound, log_moment, log_pen, log_d, log_w)
 
 
+def moment_control_variate(
+    terms: BoundTerms, log_h: th.Tensor, log_q_nu: th.Tensor, log_phi: th.Tensor, alpha: float
+) -> th.Tensor:
+    """
+    Beyond the thesis: the per-trajectory coefficients ``κ_j = b ρ_j`` of a control variate for the moment estimate's
+    part of ``∇_ν log L`` (L the bound of Theorem 4.4.1; j runs over the N trajectories of the memory).
+
+    - By eq. 4.5, ``log d̂_α`` depends on ν through ``-(α-1) log q_ν(x_j)`` in every weight, so that part of the gradient
+      is ``Σ_j g_j ∇ log q_ν(x_j)`` with ``g_j = ∂ log L / ∂ log q_ν(x_j) = -(α-1) (d̂_α / L) s_j`` and
+      ``s_j = h_j^α w_j / Σ_k h_k^α w_k`` (:func:`renyi_bound_from_products`; the confidence term depends on ν through
+      its per-state integrals only, not through ``q_ν(x_j)``).
+    - The memory holds n trajectories from each of its C policies q_k and ``Φ = (1/C) Σ_k q_k``, so with
+      ``ρ = q_ν / Φ``, ``E[Σ_j ρ_j ∇ log q_ν(x_j)] = n Σ_k ∫ q_k ρ ∇ log q_ν = N ∫ ∇ q_ν = 0`` (ν and the q_k fixed): for a
+      fixed b, ``Σ_j (g_j - b ρ_j) ∇ log q_ν(x_j)`` has the same expectation as the plain part.
+    - ``b = Σ_j g_j ρ_j / Σ_j ρ_j²`` (least squares of g on ρ), fitted on the same trajectories: that biases the
+      direction by O(1/N), mostly a shrink along itself. With one batch and ν the target (C = 1, the first step),
+      ``ρ = 1`` and ``κ_j = mean g``: REINFORCE's mean baseline on the weights ``s_j``.
+
+    ``κ_j`` does not change when ρ is scaled, so it is computed with ``ρ / max ρ``, free of overflow.
+
+    :param terms: the bound at ν (:func:`renyi_bound_from_products`)
+    :param log_h: shape ``(N,)``, ``log h`` (``-inf`` where h = 0)
+    :param log_q_nu: shape ``(N,)``, ``log q_ν(x_j)``
+    :param log_phi: shape ``(N,)``, ``log Φ(x_j)``
+    :param alpha: moment order α
+    :return: shape ``(N,)``, ``κ_j`` (to subtract as ``Σ_j κ_j ∇ log q_ν(x_j)``, κ held constant)
+    """
+    log_s = th.log_softmax(_finite_log(alpha * log_h + terms.log_weights), dim=-1)
+    g = -(alpha - 1.0) * th.exp(terms.log_moment - terms.log_bound + log_s)
+    rho = th.exp((log_q_nu - log_phi) - (log_q_nu - log_phi).max())
+    return rho * (g * rho).sum() / (rho * rho).sum()
+
+
 # ---------------------------------------------------------------------------------------------------
 # The unconstrained policy-improvement operator (thesis §4.2)
 # ---------------------------------------------------------------------------------------------------

@@ -14,6 +14,7 @@ from sb3_po2pe.common.importance_sampling import (
     linear_gaussian_natural_gradient,
     log_gaussian_penalty_integral_from_squares,
     log_mixture_density,
+    moment_control_variate,
     renyi_bound_from_products,
     trajectory_sums,
 )
@@ -102,6 +103,9 @@ class RenyiBoundObjective:
     :param confidence: ``"cantelli"`` or ``"bernstein"``
     :param power: β of ``h = R^β``
     :param shift_return: shift returns by their minimum over the memory
+    :param control_variate: beyond the thesis: the gradient of :meth:`evaluate` subtracts the control variate of
+        :func:`~sb3_po2pe.common.importance_sampling.moment_control_variate` from the moment estimate's part (the bound
+        itself is unchanged)
     """
 
     def __init__(
@@ -116,8 +120,11 @@ class RenyiBoundObjective:
         confidence: str = "cantelli",
         power: float = 1.0,
         shift_return: bool = False,
+        control_variate: bool = False,
     ):
         self.alpha, self.delta, self.penalization, self.confidence = alpha, delta, penalization, confidence
+        check_choice("control_variate", control_variate, (False, True))
+        self.control_variate = bool(control_variate)
         is_float64_cpu = policy.log_std.dtype == th.float64 and policy.log_std.device.type == "cpu"
         self.policy = policy if is_float64_cpu else float64_copy(policy)
         self.params = self.policy.optimised_parameters()
@@ -201,6 +208,23 @@ class RenyiBoundObjective:
 
     def terms(self, squares: SquaredDifferences, log_std_nu: th.Tensor) -> BoundTerms:
         """The bound at the ν with these :class:`SquaredDifferences` and log-stds ``log_std_nu``."""
+        return self._terms_and_log_q(squares, log_std_nu)[0]
+
+    def differentiated(self, squares: SquaredDifferences, log_std_nu: th.Tensor) -> tuple[BoundTerms, th.Tensor]:
+        """
+        The bound's terms and the scalar whose gradient is the search gradient: ``log L_i``, minus
+        ``Σ_i κ_i log q_ν(x_i)`` (κ held constant, :func:`~sb3_po2pe.common.importance_sampling.moment_control_variate`)
+        with ``control_variate``.
+        """
+        terms, log_q_nu = self._terms_and_log_q(squares, log_std_nu)
+        if not self.control_variate:
+            return terms, terms.log_bound
+        with th.no_grad():
+            kappa = moment_control_variate(terms, self.log_h, log_q_nu.detach(), self.log_phi, self.alpha)
+        return terms, terms.log_bound - (kappa * log_q_nu).sum()
+
+    def _terms_and_log_q(self, squares: SquaredDifferences, log_std_nu: th.Tensor) -> tuple[BoundTerms, th.Tensor]:
+        """:meth:`terms` and ``log q_ν(x_i)`` per trajectory."""
         log_q_nu = gaussian_log_density_from_squares(squares.residuals, self.lengths, log_std_nu)
         log_c = log_gaussian_penalty_integral_from_squares(
             self.squares_p_k,
@@ -212,30 +236,35 @@ class RenyiBoundObjective:
             log_std_nu,
             self.alpha,
         )  # (K, N): log Π_t c_k(s_t), the integrals of Theorem 4.4.1 (Appendix A.4) over each trajectory
-        return renyi_bound_from_products(
-            self.log_h,
-            self.log_p,
-            self.log_phi,
+        return (
+            renyi_bound_from_products(
+                self.log_h,
+                self.log_p,
+                self.log_phi,
+                log_q_nu,
+                log_c,
+                self.alpha,
+                self.delta,
+                self.penalization,
+                self.confidence,
+                self.log_m_bar,
+            ),
             log_q_nu,
-            log_c,
-            self.alpha,
-            self.delta,
-            self.penalization,
-            self.confidence,
-            self.log_m_bar,
         )
 
     def evaluate(self, vector: th.Tensor, with_grad: bool = False) -> tuple[BoundTerms, th.Tensor | None]:
         """
         The bound at ν = ``vector``, and with ``with_grad`` the gradient of ``log L_i`` (the same direction
-        as the gradient of ``L_i``, and free of overflow).
+        as the gradient of ``L_i``, and free of overflow; with ``control_variate``, of :meth:`differentiated`).
         """
         vector = vector.detach().to(th.float64)
-        with th.set_grad_enabled(with_grad):
+        if not with_grad:
+            with th.no_grad():
+                return self.terms(self.squared_differences(self.mean_actions(vector)), self.policy.log_std), None
+        with th.enable_grad():
             mean_nu = self.mean_actions(vector)
-            terms = self.terms(self.squared_differences(mean_nu), self.policy.log_std)
-        grad = flat_gradient(terms.log_bound, self.params) if with_grad else None
-        return BoundTerms(*(t.detach() for t in terms)), grad
+            terms, output = self.differentiated(self.squared_differences(mean_nu), self.policy.log_std)
+        return BoundTerms(*(t.detach() for t in terms)), flat_gradient(output, self.params)
 
 
 class _Point(NamedTuple):
@@ -340,8 +369,8 @@ class LinearRenyiBoundObjective(RenyiBoundObjective):
         log_std = point.log_std.detach().requires_grad_(self._log_std is not None)
         inputs = [*squares, log_std] if self._log_std is not None else [*squares]
         with th.enable_grad():
-            terms = self.terms(squares, log_std)
-            grads = th.autograd.grad(terms.log_bound, inputs, allow_unused=True)
+            terms, output = self.differentiated(squares, log_std)
+            grads = th.autograd.grad(output, inputs, allow_unused=True)
         d_res, d_target, d_components = (
             g if g is not None else th.zeros_like(s) for g, s in zip(grads[:3], squares, strict=True)
         )

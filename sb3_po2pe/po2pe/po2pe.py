@@ -89,6 +89,13 @@ class PO2PE(EpisodicAlgorithm):
     :param direction: ``"gradient"`` (default, the thesis) or, beyond the thesis, ``"natural"``: precondition the
         gradient by the policy's Fisher information averaged over the memory's states (needs a policy whose mean is
         linear in its parameters, e.g. ``LinearPolicy``)
+    :param control_variate: beyond the thesis: subtract from the moment estimate's part of the search gradient the
+        control variate ``b Σ_j ρ_j ∇ log q_ν(x_j)``, ``ρ = q_ν / Φ`` (zero mean over the memory's sampling for a fixed
+        b; b is fitted by least squares on the same trajectories, which shrinks the direction by O(1/N) along itself,
+        :func:`~sb3_po2pe.common.importance_sampling.moment_control_variate`). For the first step from the target with
+        C = 1 it is REINFORCE's mean baseline on the trajectories' weights ``h(R_j)^α``. The bound is unchanged, but the
+        direction need not lower it, so only with ``step_rule="divergence"``; not with ``estimator="pdis"``. False
+        (default): the gradient of the bound, as the thesis
     :param confidence: ``"cantelli"`` (default): constant ``(1 - δ)/δ`` as in the original code (the
         thesis's tables were tuned with it); ``"bernstein"``: ``2 log(1/δ)`` as Theorem 4.4.1 writes it
     :param estimator: ``"is"`` (default): the objective is the α-moment of the trajectory-wise importance-weighted
@@ -129,6 +136,7 @@ class PO2PE(EpisodicAlgorithm):
         max_start_log_divergence: float | None = None,
         step_search: str = "halving",
         direction: str = "gradient",
+        control_variate: bool = False,
         confidence: str = "cantelli",
         estimator: str = "is",
         gamma: float = 1.0,
@@ -158,6 +166,7 @@ class PO2PE(EpisodicAlgorithm):
             max_start_log_divergence=max_start_log_divergence,
             step_search=step_search,
             direction=direction,
+            control_variate=control_variate,
             confidence=confidence,
             estimator=estimator,
             gamma=gamma,
@@ -192,6 +201,7 @@ class PO2PE(EpisodicAlgorithm):
         self.max_start_log_divergence = None if max_start_log_divergence is None else float(max_start_log_divergence)
         self.step_search = step_search
         self.direction = direction
+        self.control_variate = bool(control_variate)
         self.confidence = confidence
         self.estimator = estimator
         self.max_halvings = int(max_halvings)
@@ -351,7 +361,7 @@ class PO2PE(EpisodicAlgorithm):
         )
         if self.estimator == "pdis":
             return PerDecisionBoundObjective(policy, memory, target, target_log_std, gamma=self.gamma, **options)
-        return bound_objective(policy, memory, target, target_log_std, **options)
+        return bound_objective(policy, memory, target, target_log_std, control_variate=self.control_variate, **options)
 
     def _optimise(self) -> None:
         """Move the behavioural policy ν down the bound L_i (Theorem 4.4.1) and log what happened."""
@@ -474,6 +484,14 @@ def check_hyperparameters(**values: Any) -> None:
     if values.get("step_search") == "bisection" and values["step_rule"] == "bound":
         raise ValueError("step_search: 'bisection' needs a divergence threshold (step_rule 'divergence' or 'trust_region')")
     check_choice("direction", values.get("direction", "gradient"), DIRECTIONS)
+    control_variate = values.get("control_variate", False)
+    if not isinstance(control_variate, (bool, np.bool_)):
+        raise ValueError(f"control_variate must be True or False, got {control_variate!r}")
+    if control_variate and values["step_rule"] != "divergence":
+        raise ValueError(
+            f"control_variate: True needs step_rule='divergence' (its direction need not lower the bound, which "
+            f"step_rule={values['step_rule']!r} asks of every step); use step_rule='divergence' or control_variate=False"
+        )
     check_choice("confidence", values["confidence"], CONFIDENCE_FORMS)
     if per_step is not None and values["step_rule"] == "bound":
         raise ValueError(
@@ -485,6 +503,8 @@ def check_hyperparameters(**values: Any) -> None:
         check_per_decision_settings(values["alpha"], values["power"])
         if values.get("direction") == "natural":
             raise ValueError("direction: 'natural' is not available with estimator='pdis'; use direction='gradient'")
+        if values.get("control_variate"):
+            raise ValueError("control_variate: True is not available with estimator='pdis'; use control_variate=False")
 
 
 __all__ = ["ESTIMATORS", "PO2PE", "check_hyperparameters"]
