@@ -46,6 +46,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ZOO_DIR = os.path.join(ROOT, "zoo_hyperparams")
 WINDOW = 100
 
+#: the Swimmer's po2pe_fast entry of 2026-12-17 over its po2pe.yml one (n = 20, threshold 300, h = (R - min R)^2),
+#: the base of that task's later variants
+_N20_T300_POWER2: dict[str, Any] = dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True)
+
 #: name -> (what it changes, keyword arguments over the task's po2pe.yml entry, or a zoo file name)
 VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     "reference": ("the thesis's settings (po2pe.yml)", {}),
@@ -124,7 +128,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     ),
     "n20_threshold300_power2": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2",
-        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True),
+        dict(_N20_T300_POWER2),
     ),
     "n20_threshold300_power3": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^3",
@@ -136,7 +140,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     ),
     "n20_threshold300_power2_cv": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, control variate (mean baseline)",
-        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True, control_variate=True),
+        dict(_N20_T300_POWER2, control_variate=True),
     ),
     "n20_threshold300_cv": (
         "n = 20, max_log_divergence = 300, control variate (mean baseline)",
@@ -148,7 +152,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     ),
     "n20_threshold300_power2_bisection": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, step to the threshold by bisection",
-        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True, step_search="bisection"),
+        dict(_N20_T300_POWER2, step_search="bisection"),
     ),
     "n20_threshold400_power2": (
         "n = 20, max_log_divergence = 400, h = (R - min R)^2",
@@ -160,11 +164,11 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
     ),
     "n20_threshold300_power2_gamma0.99": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, R discounted with γ = 0.99 (modern TRPO's)",
-        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True, gamma=0.99),
+        dict(_N20_T300_POWER2, gamma=0.99),
     ),
     "n20_threshold300_power2_gamma0.995": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, R discounted with γ = 0.995",
-        dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True, gamma=0.995),
+        dict(_N20_T300_POWER2, gamma=0.995),
     ),
     "n10_threshold300_power2": (
         "n = 10, max_log_divergence = 300, h = (R - min R)^2",

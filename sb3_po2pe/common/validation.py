@@ -20,6 +20,12 @@ def check_real(name: str, value: Any) -> float:
     return float(value)
 
 
+def check_bool(name: str, value: Any) -> None:
+    """Raise a ``ValueError`` unless ``value`` is True or False (a Python or numpy bool, not 0 or 1)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+
+
 def check_choice(name: str, value: Any, choices: Sequence[Any]) -> None:
     """Raise a ``ValueError`` unless ``value`` is one of ``choices``."""
     if value not in choices:

@@ -20,7 +20,7 @@ from sb3_po2pe.common.importance_sampling import (
 )
 from sb3_po2pe.common.memory import BatchMemory
 from sb3_po2pe.common.policies import GaussianPolicy, float64_copy
-from sb3_po2pe.common.validation import check_choice
+from sb3_po2pe.common.validation import check_bool, check_choice
 
 #: rows of a float32 observation block cast to float64 at a time by the lean objective
 _CAST_ROWS = 8192
@@ -123,7 +123,7 @@ class RenyiBoundObjective:
         control_variate: bool = False,
     ):
         self.alpha, self.delta, self.penalization, self.confidence = alpha, delta, penalization, confidence
-        check_choice("control_variate", control_variate, (False, True))
+        check_bool("control_variate", control_variate)
         self.control_variate = bool(control_variate)
         is_float64_cpu = policy.log_std.dtype == th.float64 and policy.log_std.device.type == "cpu"
         self.policy = policy if is_float64_cpu else float64_copy(policy)

@@ -16,7 +16,7 @@ from sb3_po2pe.common.importance_sampling import CONFIDENCE_FORMS, LOG_FLOAT32_M
 from sb3_po2pe.common.memory import Batch, BatchMemory, EpisodeCollector, batch_from_arrays
 from sb3_po2pe.common.memory_file import read_memory_file, save_memory_file
 from sb3_po2pe.common.policies import GaussianPolicy
-from sb3_po2pe.common.validation import check_choice, check_integer, check_real
+from sb3_po2pe.common.validation import check_bool, check_choice, check_integer, check_real
 from sb3_po2pe.po2pe.offline_optimisation import (
     DIRECTIONS,
     STEP_RULES,
@@ -485,8 +485,7 @@ def check_hyperparameters(**values: Any) -> None:
         raise ValueError("step_search: 'bisection' needs a divergence threshold (step_rule 'divergence' or 'trust_region')")
     check_choice("direction", values.get("direction", "gradient"), DIRECTIONS)
     control_variate = values.get("control_variate", False)
-    if not isinstance(control_variate, (bool, np.bool_)):
-        raise ValueError(f"control_variate must be True or False, got {control_variate!r}")
+    check_bool("control_variate", control_variate)
     if control_variate and values["step_rule"] != "divergence":
         raise ValueError(
             f"control_variate: True needs step_rule='divergence' (its direction need not lower the bound, which "
