@@ -3,7 +3,8 @@ PO²PE beyond the thesis (docs/beyond-the-thesis.md): named variants of the thes
 equal environment-step budget, with percentile-bootstrap intervals across seeds (``scipy.stats.bootstrap``).
 
 A variant is the task's entry of ``zoo_hyperparams/po2pe.yml`` (the thesis's Appendix B) with some keyword arguments
-changed (:data:`VARIANTS`), or the task's entry of another zoo file (``fast``: ``zoo_hyperparams/po2pe_fast.yml``).
+changed (:data:`VARIANTS`), or the task's entry of another zoo file (``fast``: ``zoo_hyperparams/po2pe_fast.yml``),
+with or without keyword arguments changed (``fast_scaled``).
 A run trains ``PO2PE`` on ``Monitor(gym.make(task))`` with one torch thread and keeps every training episode
 (return, length) in ``<out>/<task>/<variant>/<seed>.npz``; a run with a file is never redone. With ``--native`` it
 runs on the task's native vector env instead (as ``benchmarks.compare`` does: ``min(n_episodes, 20)`` environments,
@@ -50,8 +51,9 @@ WINDOW = 100
 #: the base of that task's later variants
 _N20_T300_POWER2: dict[str, Any] = dict(n_episodes=20, max_log_divergence=300.0, power=2.0, shift_return=True)
 
-#: name -> (what it changes, keyword arguments over the task's po2pe.yml entry, or a zoo file name)
-VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
+#: name -> (what it changes, keyword arguments over the task's po2pe.yml entry, a zoo file name, or a zoo file name
+#: with keyword arguments over its entry)
+VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]]] = {
     "reference": ("the thesis's settings (po2pe.yml)", {}),
     "n20": ("n = 20 episodes a batch", dict(n_episodes=20)),
     "n10": ("n = 10", dict(n_episodes=10)),
@@ -99,6 +101,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
         ),
     ),
     "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
+    "fast_scaled": (
+        "the task's entry of po2pe_fast.yml, the step where the observations have unit scale over the memory",
+        ("po2pe_fast.yml", dict(direction="scaled")),
+    ),
     "n5_C10": ("n = 5, C = 10", dict(n_episodes=5, capacity=10)),
     "n3_C5": ("n = 3, C = 5", dict(n_episodes=3, capacity=5)),
     "n5_C5_delta0.75": ("n = 5, C = 5, δ = 0.75", dict(n_episodes=5, capacity=5, delta=0.75)),
@@ -150,6 +156,18 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str]] = {
         "n = 10, max_log_divergence = 300, h = (R - min R)^2, control variate (mean baseline)",
         dict(n_episodes=10, max_log_divergence=300.0, power=2.0, shift_return=True, control_variate=True),
     ),
+    "n20_threshold300_power2_scaled": (
+        "n = 20, max_log_divergence = 300, h = (R - min R)^2, the step where the observations have unit scale",
+        dict(_N20_T300_POWER2, direction="scaled"),
+    ),
+    "n10_threshold300_power2_cv_scaled": (
+        "n = 10, max_log_divergence = 300, h = (R - min R)^2, control variate, observations of unit scale",
+        dict(n_episodes=10, max_log_divergence=300.0, power=2.0, shift_return=True, control_variate=True, direction="scaled"),
+    ),
+    "n5_C5_power2_scaled": (
+        "n = 5, C = 5, h = R^2, the step where the observations have unit scale over the memory",
+        dict(n_episodes=5, capacity=5, power=2.0, direction="scaled"),
+    ),
     "n20_threshold300_power2_bisection": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, step to the threshold by bisection",
         dict(_N20_T300_POWER2, step_search="bisection"),
@@ -193,12 +211,15 @@ def settings(task: str, variant: str) -> dict[str, Any]:
 
     if variant not in VARIANTS:
         raise ValueError(f"variant: {variant!r} is not one of {sorted(VARIANTS)}")
-    _, change = VARIANTS[variant]
-    conf_file = os.path.join(ZOO_DIR, change if isinstance(change, str) else "po2pe.yml")
+    _, spec = VARIANTS[variant]
+    if isinstance(spec, tuple):
+        conf_name, change = spec[0], dict(spec[1])
+    else:
+        conf_name, change = (spec, {}) if isinstance(spec, str) else ("po2pe.yml", dict(spec))
+    conf_file = os.path.join(ZOO_DIR, conf_name)
     policy, kwargs, env_kwargs = thesis_settings(task, conf_file)
     if policy != "LinearPolicy" or env_kwargs:
         raise ValueError(f"task: {task!r} needs a LinearPolicy entry without env_kwargs in {conf_file}")
-    change = dict(change) if isinstance(change, dict) else {}
     if "policy_kwargs" in change:  # a variant's policy keywords add to the entry's (its log-std stays)
         change["policy_kwargs"] = {**(kwargs.get("policy_kwargs") or {}), **change["policy_kwargs"]}
     return {**kwargs, **change}

@@ -1,8 +1,11 @@
 """The screening script of docs/beyond-the-thesis.md: its variants' settings, its native-env runs, the peers' target."""
 
+import os
+
 import numpy as np
 import pandas as pd
 import pytest
+import yaml
 
 from benchmarks import beyond_the_thesis
 from benchmarks.beyond_the_thesis import target_verdict
@@ -15,6 +18,15 @@ def test_a_variants_policy_keywords_add_to_the_entrys() -> None:
     assert beyond_the_thesis.settings("RllabCartPole-v0", "n10_log_std-0.6")["policy_kwargs"] == {"log_std_init": -0.6}
     with pytest.raises(ValueError, match="variant"):
         beyond_the_thesis.settings("RllabCartPole-v0", "no_such_variant")
+
+
+def test_a_zoo_file_variant_with_keywords_is_that_files_entry_with_them() -> None:
+    with open(os.path.join(beyond_the_thesis.ZOO_DIR, "po2pe_fast.yml")) as file:
+        fast_entries = yaml.safe_load(file)
+    for task in ("RllabCartPole-v0", "RllabSwimmer-v5", "RllabHopper-v5"):
+        fast = beyond_the_thesis.settings(task, "fast")
+        assert fast["n_episodes"] == fast_entries[task]["n_episodes"]  # the po2pe_fast.yml entry, not po2pe.yml's
+        assert beyond_the_thesis.settings(task, "fast_scaled") == {**fast, "direction": "scaled"}
 
 
 def test_native_runs_keep_the_batches_episodes_at_the_steps_consumed(tmp_path) -> None:

@@ -69,7 +69,36 @@ def make_objective(
     start = memory.batches[-1].parameters.copy()
     target = start + target_shift * np.random.default_rng(seed + 100).normal(size=start.shape[0])
     objective = objective_class(make_policy(learn_std, bias), memory, target, np.full(ACT_DIM, -0.5), alpha=2.0, delta=0.9)
+    objective.test_memory, objective.test_target = memory, target  # for tests that rebuild it in other coordinates
     return objective, th.as_tensor(start)
+
+
+def in_scaled_coordinates(objective: LinearRenyiBoundObjective, r: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    """A parameter vector of ``objective``'s layout for the observations ``x / r``: ``W' = W diag(r)``, the rest kept."""
+    new = np.array(vector, dtype=np.float64)
+    new[objective._weight] = (new[objective._weight].reshape(ACT_DIM, OBS_DIM) * r).reshape(-1)
+    return new
+
+
+def rescaled_objective(objective: LinearRenyiBoundObjective, r: np.ndarray) -> LinearRenyiBoundObjective:
+    """The same memory, policies and target with every observation divided by ``r`` (and the weights times ``r``)."""
+    memory = BatchMemory(objective.test_memory.capacity)
+    for batch in objective.test_memory.batches:
+        memory.add(
+            Batch(
+                observations=batch.observations.astype(np.float64) / r,
+                actions=batch.actions,
+                episode_index=batch.episode_index,
+                returns=batch.returns,
+                episode_rewards=batch.episode_rewards,
+                lengths=batch.lengths,
+                parameters=in_scaled_coordinates(objective, r, batch.parameters),
+                log_std=batch.log_std,
+            )
+        )
+    target = in_scaled_coordinates(objective, r, objective.test_target)
+    policy = make_policy(objective.policy.learn_std, objective._bias is not None)
+    return LinearRenyiBoundObjective(policy, memory, target, np.full(ACT_DIM, -0.5), alpha=2.0, delta=0.9)
 
 
 @pytest.mark.parametrize("threshold", [0.5, 3.0, 20.0])
@@ -151,6 +180,69 @@ def test_natural_gradient_solves_the_fisher_system(learn_std, bias):
         optimise_offline(generic, start, 1.0, direction="natural")
 
 
+SCALED_RULES = [
+    dict(),
+    dict(step_rule="trust_region", max_offline_iterations=6),
+    dict(step_rule="trust_region", max_offline_iterations=6, step_search="bisection"),
+]
+
+
+@pytest.mark.parametrize(
+    "learn_std,bias,n_batches,rule,float64",
+    [
+        (False, False, 1, 0, False),
+        (True, True, 1, 0, False),
+        (False, True, 2, 0, True),
+        (True, False, 2, 1, True),
+        (True, True, 3, 2, False),
+    ],
+)
+def test_scaled_step_is_the_gradient_step_on_unit_scale_observations(learn_std, bias, n_batches, rule, float64):
+    """
+    ``direction="scaled"`` from observations of scales 0.1, 1 and 5 is the plain normalised gradient step of the same
+    problem rewritten for the observations ``x / r`` (r² their mean square over the memory, computed here from the
+    batches; the weights ``W r``: the same policies), mapped back: the same parameters, the same halvings, step after
+    step under the trust-region rule; float64 observations (used without a copy) are left as they were.
+    """
+    objective, start = make_objective(learn_std=learn_std, bias=bias, n_batches=n_batches, target_shift=0.02 * (n_batches - 1))
+    if float64:
+        memory, target = objective.test_memory, objective.test_target
+        for batch in memory.batches:
+            batch.observations = batch.observations.astype(np.float64)
+        objective = LinearRenyiBoundObjective(
+            make_policy(learn_std, bias), memory, target, np.full(ACT_DIM, -0.5), alpha=2.0, delta=0.9
+        )
+        objective.test_memory, objective.test_target = memory, target
+    stored = [batch.observations.copy() for batch in objective.test_memory.batches]
+    observations = np.concatenate([b.observations.astype(np.float64) for b in objective.test_memory.batches])
+    mean_square = (observations**2).mean(axis=0)
+    r = np.sqrt(mean_square + 1e-6 * mean_square.mean())  # the function's documented damping
+    assert r.max() / r.min() > 20  # unequal scales, where the coordinates matter
+    unit = rescaled_objective(objective, r)
+    unit_start = th.as_tensor(in_scaled_coordinates(objective, r, start.numpy()))
+    # the rewritten problem is the same problem: the same bound and divergence at corresponding points
+    same, moved = objective.evaluate(start)[0], unit.evaluate(unit_start)[0]
+    assert float(same.log_bound) == pytest.approx(float(moved.log_bound), rel=1e-10)
+    settings = SCALED_RULES[rule]
+    for margin in (0.5, 5.0):
+        threshold = float(same.log_divergence) + margin
+        scaled = optimise_offline(objective, start, 2.0, max_log_divergence=threshold, direction="scaled", **settings)
+        plain = optimise_offline(unit, unit_start, 2.0, max_log_divergence=threshold, **settings)
+        assert scaled.n_steps == plain.n_steps and scaled.n_halvings == plain.n_halvings
+        assert scaled.n_steps == 1 if rule == 0 else scaled.n_steps >= 2
+        expected = th.as_tensor(in_scaled_coordinates(objective, 1.0 / r, plain.parameters.numpy()))
+        assert th.allclose(scaled.parameters, expected, rtol=1e-9, atol=1e-12)
+        # and it is not the plain gradient step of the original coordinates
+        original = optimise_offline(objective, start, 2.0, max_log_divergence=threshold, **settings)
+        change, plain_change = scaled.parameters - start, original.parameters - start
+        assert float(th.nn.functional.cosine_similarity(change, plain_change, dim=0)) < 0.99
+    for kept, batch in zip(stored, objective.test_memory.batches, strict=True):
+        assert batch.observations.dtype == kept.dtype and np.array_equal(batch.observations, kept)
+    generic, _ = make_objective(learn_std=learn_std, bias=bias, objective_class=RenyiBoundObjective)
+    with pytest.raises(ValueError, match="scaled"):
+        optimise_offline(generic, start, 1.0, direction="scaled")
+
+
 def test_per_step_threshold_scales_with_the_longest_episode(monkeypatch):
     thresholds, longest = [], []
     original = po2pe_module.optimise_offline
@@ -198,6 +290,7 @@ def test_the_fast_cartpole_configuration_learns():
         (dict(step_rule="steepest"), "step_rule"),
         (dict(step_rule="bound", max_log_divergence_per_step=0.2), "max_log_divergence_per_step"),
         (dict(estimator="pdis", direction="natural"), "direction"),
+        (dict(estimator="pdis", direction="scaled"), "direction"),
         (dict(max_start_log_divergence=0.0), "max_start_log_divergence"),
         (dict(max_start_log_divergence=float("inf")), "max_start_log_divergence"),
         (dict(max_start_log_divergence="44"), "max_start_log_divergence"),
@@ -272,9 +365,10 @@ def test_two_inner_iterations_learn_only_with_the_original_start_limit(limit, le
     assert (stopped[::2] == 0).all() and ((stopped[1::2] == 1).sum() >= 5 if learns else (stopped == 0).all())
 
 
-def test_natural_direction_needs_a_linear_mean():
-    with pytest.raises(ValueError, match="direction"):
-        PO2PE("MlpPolicy", gym.make("RllabCartPole-v0"), direction="natural")
+@pytest.mark.parametrize("direction", ["natural", "scaled"])
+def test_natural_and_scaled_directions_need_a_linear_mean(direction):
+    with pytest.raises(ValueError, match=f"direction: '{direction}'"):
+        PO2PE("MlpPolicy", gym.make("RllabCartPole-v0"), direction=direction)
 
 
 def test_reference_step_ignores_delta_when_the_behavioural_policy_is_the_target():

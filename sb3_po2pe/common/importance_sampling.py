@@ -173,6 +173,36 @@ def linear_gaussian_natural_gradient(
     return weight_part, None if log_std_gradient is None else log_std_gradient / 2.0
 
 
+def observation_scaled_gradient(
+    weight_gradient: th.Tensor,
+    mean_square: th.Tensor,
+    other_gradient: th.Tensor | None = None,
+    damping: float = 1e-6,
+) -> tuple[th.Tensor, th.Tensor | None, float]:
+    """
+    The normalised gradient step of a linear mean ``μ(s) = W x(s)`` taken where every input has unit root mean square
+    over the stored states, mapped back to ``W`` (beyond the thesis: the observations rescaled by statistics of the
+    memory's states, frozen for the update; an uncentred rescaling, not VecNormalize's standardisation, which would
+    also move a bias). With ``r_i² = E[x_i²]``, ``x'_i = x_i / r_i`` and ``W' = W diag(r)``, ``W' x' = W x``: the same
+    policy in other coordinates, where the gradient is ``g' = g / r`` (column by column). The step
+    ``-ε g' / ‖g'‖`` there is ``ΔW = -ε (g / r²) / ‖g'‖`` here: the gradient preconditioned by the inverse diagonal
+    of ``E[x xᵀ]`` (a Jacobi approximation of the natural gradient's weight block, without its ``σ_a²``), its length
+    measured by ``‖g'‖``, which includes the parameters that are not rescaled (``other_gradient``).
+
+    :param weight_gradient: the gradient with respect to ``W``, shape ``(A, X)``
+    :param mean_square: ``E[x_i²]`` over the states of the observation inputs, shape ``(X,)`` (a bias is not an input
+        here: its gradient belongs in ``other_gradient``, its constant input already has ``r = 1``)
+    :param other_gradient: the gradient with respect to the parameters that are not rescaled (bias, log-std), if any
+    :param damping: added to every ``E[x_i²]``, relative to their mean (a constant zero input would divide by 0)
+    :return: the direction's ``W`` part ``(A, X)``, its other part (unchanged; None without ``other_gradient``),
+        and ``‖g'‖``, by which both are divided to make the step of length ``ε`` in the scaled coordinates
+    """
+    scale = mean_square + (damping * float(mean_square.mean()) + 1e-300)
+    scaled = weight_gradient / th.sqrt(scale)  # g' = g / r
+    squared_norm = float((scaled**2).sum()) + (0.0 if other_gradient is None else float((other_gradient**2).sum()))
+    return weight_gradient / scale, other_gradient, math.sqrt(squared_norm)
+
+
 def log_gaussian_penalty_integral(
     mean_p: th.Tensor,
     log_std_p: th.Tensor,

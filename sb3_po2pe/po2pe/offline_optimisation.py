@@ -15,6 +15,7 @@ from sb3_po2pe.common.importance_sampling import (
     log_gaussian_penalty_integral_from_squares,
     log_mixture_density,
     moment_control_variate,
+    observation_scaled_gradient,
     renyi_bound_from_products,
     trajectory_sums,
 )
@@ -27,7 +28,7 @@ _CAST_ROWS = 8192
 
 STEP_RULES = ("divergence", "bound", "trust_region")
 STEP_SEARCHES = ("halving", "bisection")
-DIRECTIONS = ("gradient", "natural")
+DIRECTIONS = ("gradient", "natural", "scaled")
 #: bisection steps of ``step_search="bisection"`` after the halving has bracketed the largest acceptable step
 BISECTION_STEPS = 12
 
@@ -63,7 +64,8 @@ class BoundObjective(Protocol):
     What :func:`optimise_offline` needs of an objective on the memory (:class:`RenyiBoundObjective`, the
     per-decision :class:`~sb3_po2pe.po2pe.per_decision_objective.PerDecisionBoundObjective`, ...). An objective
     may also offer ``line(start, direction)``, returning ``step -> BoundTerms`` at ``start - step · direction``
-    (:func:`bound_along` falls back to :meth:`evaluate` without it).
+    (:func:`bound_along` falls back to :meth:`evaluate` without it), and ``natural_gradient`` and ``scaled_gradient``
+    for the directions of those names (:class:`LinearRenyiBoundObjective`).
     """
 
     @property
@@ -306,6 +308,7 @@ class LinearRenyiBoundObjective(RenyiBoundObjective):
         self._weight, self._bias, self._log_std = layout
         self._point: _Point | None = None
         self._gram: th.Tensor | None = None
+        self._mean_square: th.Tensor | None = None
         super().__init__(policy, memory, *args, **kwargs)
 
     def _observation_blocks(self) -> Iterator[th.Tensor]:
@@ -414,6 +417,29 @@ class LinearRenyiBoundObjective(RenyiBoundObjective):
         if self._log_std is not None and log_std_part is not None:
             natural[self._log_std] = log_std_part
         return natural
+
+    def scaled_gradient(self, grad: th.Tensor) -> tuple[th.Tensor, float]:
+        """
+        The direction of the normalised step where every observation input has unit root mean square over the
+        stored states, and the length to divide it by
+        (:func:`~sb3_po2pe.common.importance_sampling.observation_scaled_gradient`).
+        """
+        if self._mean_square is None:
+            n_inputs = self.policy.linear_layer().weight.shape[1]
+            mean_square = th.zeros(n_inputs, dtype=th.float64)
+            for block in self._observation_blocks():
+                mean_square += th.einsum("ts,ts->s", block, block)  # no copy of a float64 block
+            self._mean_square = mean_square / self.actions.shape[0]
+        n_actions = self.policy.linear_layer().weight.shape[0]
+        weight_gradient = grad[self._weight].reshape(n_actions, -1)
+        others = th.ones(grad.shape[0], dtype=th.bool)
+        others[self._weight] = False
+        weight_part, other_part, norm = observation_scaled_gradient(weight_gradient, self._mean_square, grad[others])
+        direction = th.empty_like(grad)
+        direction[self._weight] = weight_part.reshape(-1)
+        assert other_part is not None
+        direction[others] = other_part
+        return direction, norm
 
     def line(self, start: th.Tensor, direction: th.Tensor) -> Callable[[float], BoundTerms]:
         """
@@ -554,7 +580,9 @@ def optimise_offline(
     by :data:`BISECTION_STEPS` bisections on ε, to the largest acceptable one within ``2^-12``: it steps (nearly)
     exactly to the threshold instead of up to a factor 2 short of it. ``direction="natural"`` follows the natural
     gradient (the objective's ``natural_gradient``, e.g. :meth:`LinearRenyiBoundObjective.natural_gradient`)
-    instead of the gradient, normalised the same way.
+    instead of the gradient, normalised the same way. ``direction="scaled"`` takes the normalised step in the
+    coordinates where every observation input has unit root mean square over the memory's states (the objective's
+    ``scaled_gradient``, :meth:`LinearRenyiBoundObjective.scaled_gradient`), mapped back.
 
     :param objective: the bound as a function of ν
     :param start: the behavioural parameters to start from
@@ -564,11 +592,11 @@ def optimise_offline(
     :param max_offline_iterations: steps of the bound and trust-region rules
     :param max_halvings: halvings allowed per step
     :param step_search: ``"halving"`` or ``"bisection"`` (not with ``"bound"``)
-    :param direction: ``"gradient"`` or ``"natural"``
+    :param direction: ``"gradient"``, ``"natural"`` or ``"scaled"``
     :param max_start_log_divergence: when set, no step starts from a point whose ``log D`` exceeds it (the original
         float32 code's NaN gradient above ``LOG_FLOAT32_MAX / 2``; :class:`~sb3_po2pe.po2pe.PO2PE`); None: no limit
     :raises ValueError: on an unknown rule, search or direction, bisection with the bound rule, or a natural
-        gradient the objective cannot compute
+        or scaled gradient the objective cannot compute
     """
     check_choice("step_rule", step_rule, STEP_RULES)
     check_choice("step_search", step_search, STEP_SEARCHES)
@@ -578,6 +606,9 @@ def optimise_offline(
     natural_gradient = getattr(objective, "natural_gradient", None)
     if direction == "natural" and not callable(natural_gradient):
         raise ValueError(f"direction: 'natural' needs an objective with natural_gradient, not {type(objective).__name__}")
+    scaled_gradient = getattr(objective, "scaled_gradient", None)
+    if direction == "scaled" and not callable(scaled_gradient):
+        raise ValueError(f"direction: 'scaled' needs an objective with scaled_gradient, not {type(objective).__name__}")
     current = start.detach().to(th.float64).clone()
     initial: BoundTerms | None = None
     n_steps = n_halvings = 0
@@ -593,7 +624,11 @@ def optimise_offline(
         if direction == "natural":
             assert natural_gradient is not None
             grad = natural_gradient(current, grad)
-        norm = float(grad.norm())
+        if direction == "scaled":
+            assert scaled_gradient is not None
+            grad, norm = scaled_gradient(grad)
+        else:
+            norm = float(grad.norm())
         if not math.isfinite(norm) or norm == 0.0:
             break
         search = grad / norm

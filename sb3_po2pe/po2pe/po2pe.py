@@ -87,8 +87,13 @@ class PO2PE(EpisodicAlgorithm):
     :param step_search: ``"halving"`` (default, the reference behaviour) or, beyond the thesis, ``"bisection"``:
         refine the halved step by bisection to (nearly) the largest one within the threshold
     :param direction: ``"gradient"`` (default, the thesis) or, beyond the thesis, ``"natural"``: precondition the
-        gradient by the policy's Fisher information averaged over the memory's states (needs a policy whose mean is
-        linear in its parameters, e.g. ``LinearPolicy``)
+        gradient by the policy's Fisher information averaged over the memory's states, or ``"scaled"``: take the
+        normalised step where every observation input has unit root mean square over the memory's states (the
+        observations rescaled by the memory's statistics, frozen for the update, as a change of coordinates: the
+        policies are unchanged; uncentred, not VecNormalize's standardisation;
+        :func:`~sb3_po2pe.common.importance_sampling.observation_scaled_gradient`; ``step_size`` is then a length in
+        those coordinates, ``train/step_length`` stays one in the policy's). Both need a policy whose mean is linear
+        in its parameters, e.g. ``LinearPolicy``, and neither is available with ``estimator="pdis"``
     :param control_variate: beyond the thesis: subtract from the moment estimate's part of the search gradient the
         control variate ``b Σ_j ρ_j ∇ log q_ν(x_j)``, ``ρ = q_ν / Φ`` (zero mean over the memory's sampling for a fixed
         b; b is fitted by least squares on the same trajectories, which shrinks the direction by O(1/N) along itself,
@@ -220,9 +225,9 @@ class PO2PE(EpisodicAlgorithm):
     # -----------------------------------------------------------------------------------------------
     def _setup_model(self) -> None:
         super()._setup_model()
-        if self.direction == "natural" and linear_parameter_layout(self.policy) is None:
+        if self.direction in ("natural", "scaled") and linear_parameter_layout(self.policy) is None:
             raise ValueError(
-                "direction: 'natural' needs a policy whose mean is linear in its parameters (e.g. LinearPolicy); "
+                f"direction: {self.direction!r} needs a policy whose mean is linear in its parameters (e.g. LinearPolicy); "
                 "use direction='gradient'"
             )
         if self.memory is None or (len(self.memory) == 0 and self.memory.capacity != self.capacity):
@@ -500,8 +505,10 @@ def check_hyperparameters(**values: Any) -> None:
     check_choice("estimator", values.get("estimator", "is"), ESTIMATORS)
     if values.get("estimator") == "pdis":
         check_per_decision_settings(values["alpha"], values["power"])
-        if values.get("direction") == "natural":
-            raise ValueError("direction: 'natural' is not available with estimator='pdis'; use direction='gradient'")
+        if values.get("direction", "gradient") != "gradient":
+            raise ValueError(
+                f"direction: {values['direction']!r} is not available with estimator='pdis'; use direction='gradient'"
+            )
         if values.get("control_variate"):
             raise ValueError("control_variate: True is not available with estimator='pdis'; use control_variate=False")
 
