@@ -101,6 +101,14 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
         ),
     ),
     "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
+    "fast_threshold44": (
+        "the task's entry of po2pe_fast.yml, max_log_divergence = 44.36 (half the default)",
+        ("po2pe_fast.yml", dict(max_log_divergence=44.36)),
+    ),
+    "fast_threshold22": (
+        "the task's entry of po2pe_fast.yml, max_log_divergence = 22.18 (a quarter of the default)",
+        ("po2pe_fast.yml", dict(max_log_divergence=22.18)),
+    ),
     "fast_scaled": (
         "the task's entry of po2pe_fast.yml, the step where the observations have unit scale over the memory",
         ("po2pe_fast.yml", dict(direction="scaled")),

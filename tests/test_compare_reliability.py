@@ -335,6 +335,10 @@ def test_reports_published_inside_a_published_folder_are_kept(tmp_path: Path, re
     published = repository / "benchmarks" / "studies" / "fig5.1"
     nested = published / "six-tasks"
     assert report.report_command(out, original_logs=None, into=nested, publish=False) == 0
+    # each summary names the report command that made it: --publish for the published folder, --into for the other
+    assert "compare report runs/fig5.1 --publish" in (published / "summary.md").read_text()
+    nested_summary = (nested / "summary.md").read_text()
+    assert f"compare report runs/fig5.1 --into {nested}" in nested_summary and "--publish" not in nested_summary
     kept = snapshot(nested)
     assert any(name.startswith("runs/") for name in kept)
     assert publish(out) == 0  # the parent again: its nested report, runs included, is still there, unchanged

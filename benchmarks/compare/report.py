@@ -484,9 +484,15 @@ def _listed(run_ids: Sequence[str], at_most: int = 6) -> str:
 
 
 def summary(
-    data: StudyData, out: Path, tables: dict[str, pd.DataFrame], pngs: Sequence[Path], link_prefix: str, machine: str
+    data: StudyData,
+    out: Path,
+    tables: dict[str, pd.DataFrame],
+    pngs: Sequence[Path],
+    link_prefix: str,
+    machine: str,
+    into: Path | None = None,
 ) -> str:
-    """:return: the study's markdown section"""
+    """:return: the study's markdown section (its report command ``--into into`` when given, else ``--publish``)"""
     record = data.record
     stored = data.scan.finished
     missing = [run_id for run_id in record["runs"] if run_id not in stored]
@@ -498,7 +504,11 @@ def summary(
         + (f", {record['equal_timesteps']:,} environment steps a run" if record.get("equal_timesteps") else "")
         + f"; seeds {', '.join(map(str, record['seeds']))}; machine: {_text(machine)}. Commands:",
         "",
-        *_code_block(_commands(record) + f"\npython -m benchmarks.compare report runs/{record['study']} --publish"),
+        *_code_block(
+            _commands(record)
+            + f"\npython -m benchmarks.compare report runs/{record['study']} "
+            + ("--publish" if into is None else f"--into {into}")
+        ),
         "",
     ]
     runs_line = f"{len(stored)} runs finished"
@@ -702,6 +712,7 @@ def report(
     into: Path | None = None,
     machine: str | None = None,
     archive: bool = False,
+    published: bool = False,
 ) -> Path:
     """
     Write a study's figures and tables.
@@ -713,6 +724,8 @@ def report(
     :param archive: also copy ``study.json`` and the finished runs the report is made of into ``into``
         (:func:`benchmarks.compare.results.copy_runs`): the folder written is then itself a study folder, which
         ``report`` can read again and ``restore`` can copy back into a study folder to resume or extend it
+    :param published: ``into`` is the study's published folder (its summary then shows ``report --publish``; an
+        archive elsewhere shows ``report --into`` that folder)
     :return: the folder written
     """
     data = load(out, original_path)
@@ -736,7 +749,8 @@ def report(
     final.to_csv(into / "final_return_per_run.csv", index=False)
     pngs = figures(data, into)
     machine = machine or data.record.get("machine") or f"{os.cpu_count()} CPU cores"
-    (into / "summary.md").write_text(summary(data, out, tables, pngs, "", machine) + "\n")
+    shown = into if archive and not published else None
+    (into / "summary.md").write_text(summary(data, out, tables, pngs, "", machine, into=shown) + "\n")
     if archive and Path(into).resolve() != Path(out).resolve():
         results.copy_runs(out, into, data.scan.finished)
     return into
@@ -835,7 +849,7 @@ def publish_study(out: Path, *, original_path: Path | None = None, machine: str 
     with results.study_lock(PUBLISHED, f"report {out} --publish"):
         staging = Path(tempfile.mkdtemp(prefix=f".{destination.name}.", suffix=".partial", dir=PUBLISHED))
         try:
-            report(out, original_path=original_path, into=staging, machine=machine, archive=True)
+            report(out, original_path=original_path, into=staging, machine=machine, archive=True, published=True)
             for nested in _nested_reports(destination):  # other reports published inside this one's folder: kept
                 shutil.copytree(nested, staging / nested.name)
         except BaseException:
