@@ -146,11 +146,11 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     ),
     "n20_threshold300_power3": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^3",
-        dict(n_episodes=20, max_log_divergence=300.0, power=3.0, shift_return=True),
+        dict(_N20_T300_POWER2, power=3.0),
     ),
     "n20_threshold300_power4": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^4",
-        dict(n_episodes=20, max_log_divergence=300.0, power=4.0, shift_return=True),
+        dict(_N20_T300_POWER2, power=4.0),
     ),
     "n20_threshold300_power2_cv": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, control variate (mean baseline)",
@@ -162,19 +162,11 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     ),
     "n10_threshold300_power2_cv": (
         "n = 10, max_log_divergence = 300, h = (R - min R)^2, control variate (mean baseline)",
-        dict(n_episodes=10, max_log_divergence=300.0, power=2.0, shift_return=True, control_variate=True),
+        dict(_N20_T300_POWER2, n_episodes=10, control_variate=True),
     ),
     "n20_threshold300_power2_scaled": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, the step where the observations have unit scale",
         dict(_N20_T300_POWER2, direction="scaled"),
-    ),
-    "n10_threshold300_power2_cv_scaled": (
-        "n = 10, max_log_divergence = 300, h = (R - min R)^2, control variate, observations of unit scale",
-        dict(n_episodes=10, max_log_divergence=300.0, power=2.0, shift_return=True, control_variate=True, direction="scaled"),
-    ),
-    "n5_C5_power2_scaled": (
-        "n = 5, C = 5, h = R^2, the step where the observations have unit scale over the memory",
-        dict(n_episodes=5, capacity=5, power=2.0, direction="scaled"),
     ),
     "n20_threshold300_power2_bisection": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, step to the threshold by bisection",
@@ -182,11 +174,11 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     ),
     "n20_threshold400_power2": (
         "n = 20, max_log_divergence = 400, h = (R - min R)^2",
-        dict(n_episodes=20, max_log_divergence=400.0, power=2.0, shift_return=True),
+        dict(_N20_T300_POWER2, max_log_divergence=400.0),
     ),
     "n30_threshold300_power2": (
         "n = 30, max_log_divergence = 300, h = (R - min R)^2",
-        dict(n_episodes=30, max_log_divergence=300.0, power=2.0, shift_return=True),
+        dict(_N20_T300_POWER2, n_episodes=30),
     ),
     "n20_threshold300_power2_gamma0.99": (
         "n = 20, max_log_divergence = 300, h = (R - min R)^2, R discounted with γ = 0.99 (modern TRPO's)",
@@ -198,7 +190,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     ),
     "n10_threshold300_power2": (
         "n = 10, max_log_divergence = 300, h = (R - min R)^2",
-        dict(n_episodes=10, max_log_divergence=300.0, power=2.0, shift_return=True),
+        dict(_N20_T300_POWER2, n_episodes=10),
     ),
     "n20_threshold600": ("n = 20, max_log_divergence = 600", dict(n_episodes=20, max_log_divergence=600.0)),
     "n20_threshold1000": ("n = 20, max_log_divergence = 1000", dict(n_episodes=20, max_log_divergence=1000.0)),

@@ -178,7 +178,7 @@ def observation_scaled_gradient(
     mean_square: th.Tensor,
     other_gradient: th.Tensor | None = None,
     damping: float = 1e-6,
-) -> tuple[th.Tensor, th.Tensor | None, float]:
+) -> tuple[th.Tensor, float]:
     """
     The normalised gradient step of a linear mean ``μ(s) = W x(s)`` taken where every input has unit root mean square
     over the stored states, mapped back to ``W`` (beyond the thesis: the observations rescaled by statistics of the
@@ -194,13 +194,13 @@ def observation_scaled_gradient(
         here: its gradient belongs in ``other_gradient``, its constant input already has ``r = 1``)
     :param other_gradient: the gradient with respect to the parameters that are not rescaled (bias, log-std), if any
     :param damping: added to every ``E[x_i²]``, relative to their mean (a constant zero input would divide by 0)
-    :return: the direction's ``W`` part ``(A, X)``, its other part (unchanged; None without ``other_gradient``),
-        and ``‖g'‖``, by which both are divided to make the step of length ``ε`` in the scaled coordinates
+    :return: the direction's ``W`` part ``(A, X)`` (its other part is ``other_gradient`` itself) and ``‖g'‖``, by
+        which both are divided to make the step of length ``ε`` in the scaled coordinates
     """
     scale = mean_square + (damping * float(mean_square.mean()) + 1e-300)
     scaled = weight_gradient / th.sqrt(scale)  # g' = g / r
     squared_norm = float((scaled**2).sum()) + (0.0 if other_gradient is None else float((other_gradient**2).sum()))
-    return weight_gradient / scale, other_gradient, math.sqrt(squared_norm)
+    return weight_gradient / scale, math.sqrt(squared_norm)
 
 
 def log_gaussian_penalty_integral(

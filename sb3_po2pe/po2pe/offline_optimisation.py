@@ -434,11 +434,9 @@ class LinearRenyiBoundObjective(RenyiBoundObjective):
         weight_gradient = grad[self._weight].reshape(n_actions, -1)
         others = th.ones(grad.shape[0], dtype=th.bool)
         others[self._weight] = False
-        weight_part, other_part, norm = observation_scaled_gradient(weight_gradient, self._mean_square, grad[others])
-        direction = th.empty_like(grad)
+        weight_part, norm = observation_scaled_gradient(weight_gradient, self._mean_square, grad[others])
+        direction = grad.clone()  # bias and log-std parts unchanged
         direction[self._weight] = weight_part.reshape(-1)
-        assert other_part is not None
-        direction[others] = other_part
         return direction, norm
 
     def line(self, start: th.Tensor, direction: th.Tensor) -> Callable[[float], BoundTerms]:
