@@ -32,9 +32,11 @@ time per million steps.
 """
 
 import argparse
+import inspect
 import math
 import multiprocessing
 import os
+import re
 import time
 from typing import Any
 
@@ -102,16 +104,40 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     ),
     "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
     "fast_threshold44": (
-        "the task's entry of po2pe_fast.yml, max_log_divergence = 44.36 (half the default)",
-        ("po2pe_fast.yml", dict(max_log_divergence=44.36)),
+        "the task's entry of po2pe_fast.yml without the control variate, max_log_divergence = 44.36 (half the default)",
+        ("po2pe_fast.yml", dict(max_log_divergence=44.36, control_variate=False)),
     ),
     "fast_threshold22": (
-        "the task's entry of po2pe_fast.yml, max_log_divergence = 22.18 (a quarter of the default)",
-        ("po2pe_fast.yml", dict(max_log_divergence=22.18)),
+        "the task's entry of po2pe_fast.yml without the control variate, max_log_divergence = 22.18 (a quarter of the "
+        "default)",
+        ("po2pe_fast.yml", dict(max_log_divergence=22.18, control_variate=False)),
+    ),
+    "fast_no_cv": (
+        "the task's entry of po2pe_fast.yml without the control variate (the Cartpole's entry until 2026-12-18)",
+        ("po2pe_fast.yml", dict(control_variate=False)),
+    ),
+    "fast_pdis_shift": (
+        "the task's entry of po2pe_fast.yml with per-decision importance sampling on r - min r (for negative rewards)",
+        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, shift_return=True)),
+    ),
+    "fast_is_power2": (
+        "the task's entry of po2pe_fast.yml with the trajectory-wise estimator and h = R^2 (the double pendulum's entry "
+        "until 2026-12-18)",
+        ("po2pe_fast.yml", dict(estimator="is", power=2.0)),
+    ),
+    "fast_cv": (
+        "the task's entry of po2pe_fast.yml with the control variate (ρ-weighted, least-squares b)",
+        ("po2pe_fast.yml", dict(control_variate=True)),
+    ),
+    "fast_pdis": (
+        "the task's entry of po2pe_fast.yml with per-decision importance sampling (h = R: PDIS needs power 1; no "
+        "control variate, which PDIS does not take)",
+        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False)),
     ),
     "fast_scaled": (
-        "the task's entry of po2pe_fast.yml, the step where the observations have unit scale over the memory",
-        ("po2pe_fast.yml", dict(direction="scaled")),
+        "the task's entry of po2pe_fast.yml without the control variate, the step where the observations have unit scale "
+        "over the memory",
+        ("po2pe_fast.yml", dict(direction="scaled", control_variate=False)),
     ),
     "n5_C10": ("n = 5, C = 10", dict(n_episodes=5, capacity=10)),
     "n3_C5": ("n = 3, C = 5", dict(n_episodes=3, capacity=5)),
@@ -225,6 +251,25 @@ def settings(task: str, variant: str) -> dict[str, Any]:
     return {**kwargs, **change}
 
 
+def check_settings(task: str, variant: str) -> dict[str, Any]:
+    """
+    :func:`settings`, checked by PO2PE's own validation with the class's defaults filled in, so that a variant the
+    class refuses on ``task`` (e.g. the control variate over an entry with ``estimator="pdis"``) fails before any run.
+
+    :raises ValueError: naming the variant, the task and the refused parameter
+    """
+    from sb3_po2pe.po2pe.po2pe import PO2PE, check_hyperparameters
+
+    kwargs = settings(task, variant)
+    parameters = inspect.signature(PO2PE.__init__).parameters.values()
+    defaults = {p.name: p.default for p in parameters if p.default is not inspect.Parameter.empty}
+    try:
+        check_hyperparameters(**{**defaults, **kwargs})
+    except ValueError as error:
+        raise ValueError(f"variant {variant!r} on {task}: {error}") from error
+    return kwargs
+
+
 def variant_folder(out: str, task: str, variant: str, native: bool = False) -> str:
     """The folder of a variant's runs (``<variant>@native`` for the native vector env's)."""
     return os.path.join(out, task, f"{variant}@native" if native else variant)
@@ -292,18 +337,36 @@ def seed_metrics(path: str, budget: int, thresholds: list[float]) -> dict[str, A
     )
 
 
-def report(task: str, variants: list[str], out: str, budget: int, thresholds: list[float], native: bool = False) -> str:
-    """A markdown table: one row per variant (mean [95 % interval] across its seeds)."""
+def report(
+    task: str,
+    variants: list[str],
+    out: str,
+    budget: int,
+    thresholds: list[float],
+    native: bool = False,
+    seeds: list[int] | None = None,
+) -> str:
+    """
+    A markdown table: one row per variant (mean [95 % interval] across its seeds; lists of seeds in increasing order).
+
+    :param seeds: the seeds to include (a variant missing some says "k of n" in its seeds column); None: every run
+        in the variant's folder
+    """
     header = ["variant", "seeds"] + [f"steps to {t:g}" for t in thresholds]
     header += [f"return at {budget / 1e3:.0f}k [95 % CI]", "CI width", "s per 1M steps"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for variant in variants:
         folder = variant_folder(out, task, variant, native)
-        files = sorted(f for f in os.listdir(folder) if f.endswith(".npz")) if os.path.isdir(folder) else []
-        if not files:
+        names = os.listdir(folder) if os.path.isdir(folder) else []
+        found = sorted(int(name[: -len(".npz")]) for name in names if re.fullmatch(r"\d+\.npz", name))  # not a .tmp
+        chosen = found if seeds is None else [seed for seed in found if seed in set(seeds)]  # seed order
+        asked = len(found) if seeds is None else len(set(seeds))
+        if not chosen:
+            if seeds is not None:
+                lines.append("| " + " | ".join([variant, f"0 of {asked}"] + ["–"] * (len(header) - 2)) + " |")
             continue
-        metrics = [seed_metrics(os.path.join(folder, f), budget, thresholds) for f in files]
-        cells = [variant, str(len(metrics))]
+        metrics = [seed_metrics(os.path.join(folder, f"{seed}.npz"), budget, thresholds) for seed in chosen]
+        cells = [variant, str(len(metrics)) if len(metrics) == asked else f"{len(metrics)} of {asked}"]
         for i in range(len(thresholds)):
             steps = np.array([m["steps_to"][i] for m in metrics])
             if np.isfinite(steps).all():
@@ -445,7 +508,9 @@ def main() -> None:
     parser.add_argument("command", choices=["run", "report", "list", "peers"])
     parser.add_argument("--task", default="RllabCartPole-v0")
     parser.add_argument("--variants", nargs="+", default=["reference"])
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument(
+        "--seeds", type=int, nargs="+", default=None, help="run: default 0 1 2 3 4; report: default every run there"
+    )
     parser.add_argument("--steps", type=int, default=500_000, help="environment steps a run (and the report's budget)")
     parser.add_argument("--thresholds", type=float, nargs="*", default=None, help="default: 2500 4500 on the Cartpole")
     parser.add_argument("--procs", type=int, default=1, help="runs in parallel")
@@ -460,14 +525,15 @@ def main() -> None:
             print(f"{name:18s} {what}")
         return
     for variant in args.variants:
-        settings(args.task, variant)  # bad names fail before any run
+        check_settings(args.task, variant)  # bad names and refused settings fail before any run
     if args.command == "run":
-        jobs = [(args.task, v, s, args.steps, args.out, args.native) for v in args.variants for s in args.seeds]
+        seeds = args.seeds if args.seeds is not None else [0, 1, 2, 3, 4]
+        jobs = [(args.task, v, s, args.steps, args.out, args.native) for v in args.variants for s in seeds]
         with multiprocessing.get_context("spawn").Pool(args.procs, maxtasksperchild=1) as pool:
             for path in pool.imap_unordered(run_one, jobs):
                 print(path, flush=True)
     thresholds = args.thresholds if args.thresholds is not None else ([2500, 4500] if "CartPole" in args.task else [])
-    print(report(args.task, args.variants, args.out, args.steps, thresholds, args.native))
+    print(report(args.task, args.variants, args.out, args.steps, thresholds, args.native, args.seeds))
 
 
 if __name__ == "__main__":

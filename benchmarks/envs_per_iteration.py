@@ -1,6 +1,7 @@
 """
 PO²PE's learning per iteration on one environment against several sub-environments (docs/beyond-the-thesis.md, "One
-environment or several"): the Cartpole with ``po2pe_fast.yml``'s entry (optionally another memory ``--capacity``),
+environment or several"): the Cartpole with ``po2pe_fast.yml``'s entry as it was when this was measured, without the
+control variate (the ``fast_no_cv`` variant of ``benchmarks.beyond_the_thesis``; optionally another memory ``--capacity``),
 one ``gym.make`` env against the native vector env of ``--n-envs`` sub-environments, the same seeds, ``--iterations``
 batches each. Prints, per layout, the mean batch return over the 10 iterations before each checkpoint (mean over
 seeds with a 95 % bootstrap interval), and the two-sided Welch t-test and Mann-Whitney U test of one layout against
@@ -50,8 +51,8 @@ class BatchMeans(BaseCallback):
 
 
 def batch_means(n_envs: int, seed: int, iterations: int, capacity: int | None) -> np.ndarray:
-    """The batch means of one run of the ``fast`` entry on ``n_envs`` environments (1: ``gym.make``)."""
-    kwargs = settings(TASK, "fast")
+    """The batch means of one run of the ``fast_no_cv`` variant on ``n_envs`` environments (1: ``gym.make``)."""
+    kwargs = settings(TASK, "fast_no_cv")
     policy_kwargs = kwargs.pop("policy_kwargs")
     if capacity is not None:
         kwargs["capacity"] = capacity

@@ -26,7 +26,11 @@ def test_a_zoo_file_variant_with_keywords_is_that_files_entry_with_them() -> Non
     for task in ("RllabCartPole-v0", "RllabSwimmer-v5", "RllabHopper-v5"):
         fast = beyond_the_thesis.settings(task, "fast")
         assert fast["n_episodes"] == fast_entries[task]["n_episodes"]  # the po2pe_fast.yml entry, not po2pe.yml's
-        assert beyond_the_thesis.settings(task, "fast_scaled") == {**fast, "direction": "scaled"}
+        assert beyond_the_thesis.settings(task, "fast_scaled") == {**fast, "direction": "scaled", "control_variate": False}
+        assert beyond_the_thesis.settings(task, "fast_cv") == {**fast, "control_variate": True}
+    # the Cartpole's entry has the control variate; its screens from before are the variants without it
+    assert beyond_the_thesis.settings("RllabCartPole-v0", "fast")["control_variate"] is True
+    assert "control_variate" not in beyond_the_thesis.settings("RllabSwimmer-v5", "fast")
 
 
 def test_native_runs_keep_the_batches_episodes_at_the_steps_consumed(tmp_path) -> None:
@@ -54,6 +58,57 @@ def test_native_runs_keep_the_batches_episodes_at_the_steps_consumed(tmp_path) -
     else:
         assert np.isnan(metrics["steps_to"][0])
     assert metrics["seconds_per_million"] == pytest.approx(float(data["wall"]) / float(data["steps"]) * 1e6)
+
+
+TASKS = (
+    "RllabCartPole-v0",
+    "RllabMountainCar-v0",
+    "RllabInvertedDoublePendulum-v5",
+    "RllabSwimmer-v5",
+    "RllabHopper-v5",
+    "RllabHalfCheetah-v5",
+)
+
+
+def test_the_fast_variants_pass_po2pes_checks_on_every_task_but_the_refused_pairs() -> None:
+    refused = {}
+    for task in TASKS:
+        for variant in ("fast", "fast_no_cv", "fast_cv", "fast_pdis", "fast_pdis_shift", "fast_is_power2", "fast_scaled"):
+            try:
+                beyond_the_thesis.check_settings(task, variant)
+            except ValueError as error:
+                refused[(task, variant)] = str(error)
+    # the double pendulum's entry is PDIS, which takes neither the control variate nor the scaled step
+    assert set(refused) == {("RllabInvertedDoublePendulum-v5", "fast_cv"), ("RllabInvertedDoublePendulum-v5", "fast_scaled")}
+    assert "variant 'fast_cv'" in refused[("RllabInvertedDoublePendulum-v5", "fast_cv")]
+    assert "control_variate" in refused[("RllabInvertedDoublePendulum-v5", "fast_cv")]
+    assert beyond_the_thesis.check_settings("RllabCartPole-v0", "fast_pdis")["control_variate"] is False
+
+
+def test_report_keeps_only_the_seeds_asked_for(tmp_path) -> None:
+    folder = tmp_path / "T" / "v"
+    folder.mkdir(parents=True)
+    window = beyond_the_thesis.WINDOW
+    for seed, level in ((0, 1.0), (1, 3.0), (2, 100.0)):
+        returns = np.full(2 * window, level)
+        np.savez(folder / f"{seed}.npz", returns=returns, lengths=np.ones(2 * window), wall=1.0, steps=2 * window)
+    cell = lambda text: text.splitlines()[-1].split(" | ")  # noqa: E731
+    everything = cell(beyond_the_thesis.report("T", ["v"], str(tmp_path), 10**6, []))
+    assert everything[1] == "3" and everything[2].startswith("35 ")  # (1 + 3 + 100) / 3
+    chosen = cell(beyond_the_thesis.report("T", ["v"], str(tmp_path), 10**6, [], seeds=[0, 1]))
+    assert chosen[1] == "2" and chosen[2].startswith("2 [")  # seed 2's 100 left out
+    partial = cell(beyond_the_thesis.report("T", ["v"], str(tmp_path), 10**6, [], seeds=[1, 7]))
+    assert partial[1] == "1 of 2" and partial[2].startswith("3 [")
+    # per-seed lists in seed order, 2 before 10 (not the files' names' order): seed 2 reaches 0.5, seed 10 never
+    for seed, level in ((2, 1.0), (10, 0.0)):
+        returns = np.full(2 * window, level)
+        np.savez(folder / f"{seed}.npz", returns=returns, lengths=np.full(2 * window, 1000), wall=1.0, steps=2000 * window)
+    (folder / "10.npz.tmp.npz").write_bytes(b"")  # a run's half-written file (run_one's temporary) is not a run
+    for asked in ([10, 2], None):
+        table = beyond_the_thesis.report("T", ["v"], str(tmp_path), 10**9, [0.5], seeds=asked and [*asked, 0, 1])
+        assert cell(table)[2] == f"3/4 seeds (0k, 0k, {window:.0f}k, –)"  # seeds 0, 1, 2, 10 in that order
+    missing = cell(beyond_the_thesis.report("T", ["v"], str(tmp_path), 10**6, [], seeds=[5, 6]))
+    assert missing[:3] == ["| v", "0 of 2", "–"]  # asked for, not there: said, not dropped
 
 
 def _frames(fast_steps, trpo_steps, fast_finals, trpo_finals, ppo=None):

@@ -382,6 +382,22 @@ def test_the_record_describes_every_command_and_restore_into_the_folder(tmp_path
     assert set(merged["runs"]) == {s.run_id for s in [*first, *second, *SPECS]}
 
 
+def test_a_restored_run_brings_its_own_fingerprint_and_a_kept_run_keeps_the_destinations(tmp_path: Path) -> None:
+    # the destination holds SPECS[1] (finished, recorded "kept") and only records SPECS[0] ("moved": a run of that
+    # name made with other settings was moved away); restoring the source's SPECS[0] records the source's fingerprint
+    source = study_folder(tmp_path / "source")
+    out = tmp_path / "out"
+    out.mkdir()
+    results.write_run(out, SPECS[1], run_result(SPECS[1].algorithm, SPECS[1].seed), 1)
+    write_record(out, SPECS[:2], fingerprints={SPECS[0].run_id: "moved", SPECS[1].run_id: "kept"})
+    copied = results.copy_runs(source, out)
+    assert SPECS[0].run_id in copied and SPECS[1].run_id not in copied
+    fingerprints = results.read_record(out)["fingerprints"]
+    assert fingerprints[SPECS[0].run_id] == SPECS[0].fingerprint()
+    assert fingerprints[SPECS[1].run_id] == "kept"
+    assert all(fingerprints[s.run_id] == s.fingerprint() for s in SPECS[2:])
+
+
 # -------------------------------------------------------------------------------------------------
 # 4. One writer per study folder; a staging folder per writer
 # -------------------------------------------------------------------------------------------------

@@ -13,7 +13,12 @@
 # - with C = 1 and J = 1 δ has no effect at all (the penalty's gradient vanishes at the start of every
 #   offline optimisation and the divergence rule ignores the bound's value).
 
-# Table B.1 (Cartpole) with n = 5 episodes a batch and a memory of C = 5 batches.
+# Table B.1 (Cartpole) with n = 5 episodes a batch, a memory of C = 5 batches and the control variate in the search
+# gradient (control_variate: true, 2026-12-18). Without it (the entry until then) the six-task peers study's five
+# seeds ended at 4763 [4592, 4895], below modern TRPO's 4953 [4920, 4982]; with it, on one env at 1M steps
+# (docs/beyond-the-thesis.md), 4914 [4836, 4973] on those seeds (0, 3, 11, 16, 19; the study's runs of it) and
+# 4801 [4695, 4887] on five others (1, 2, 4, 5, 6), +378 [127, 660] seed by seed over the ten, 4500 on 10/10 seeds
+# (9/10 without).
 RllabCartPole-v0:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
@@ -30,6 +35,7 @@ RllabCartPole-v0:
   power: 1.0
   alpha: 2.0
   gamma: 1.0
+  control_variate: true
 
 # Table B.3 (Mountain Car) with n = 5 episodes a batch, a memory of C = 5 batches and h = (R - min R)^2 (power 2;
 # the table's shift kept: the returns are negative). Screened on one environment at 1M steps, seeds 0 and 1
@@ -81,9 +87,11 @@ RllabSwimmer-v5:
   max_log_divergence: 300.0
 
 # Table B.2 (double pendulum) with n = 5 episodes a batch, a memory of C = 5 batches (the Cartpole's change) and
-# h = R^2 (power 2; Table B.9's β = 2). Screened on the native vector env at 1M steps, seeds 0 and 1
-# (docs/beyond-the-thesis.md): 2433 (2523, 2343) against 1311 (1154, 1484) with h = R, 675 for n = 10, C = 3, 452 for
-# n = 20 and 393 for n = 10 (C = 1).
+# per-decision importance sampling (estimator: pdis, thesis §5.4; it needs h = R, power 1; 2026-12-18). Until then
+# the entry had the trajectory-wise estimator with h = R^2 (Table B.9's β = 2; variant fast_is_power2): in the six-task
+# peers study's five seeds (0, 3, 11, 16, 19, one env, 1M steps) 2140 [1445, 2834], against 3390 [3087, 3609] with
+# PDIS (+1251 [380, 2122] seed by seed). Earlier screens on the native vector env, seeds 0 and 1: h = R^2 2433
+# against 1311 with h = R, 675 for n = 10, C = 3, 452 for n = 20, 393 for n = 10 (C = 1), PDIS 2816.
 RllabInvertedDoublePendulum-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
@@ -97,9 +105,10 @@ RllabInvertedDoublePendulum-v5:
   penalization: true
   shift_return: false
   step_size: 2.0
-  power: 2.0
+  power: 1.0
   alpha: 2.0
   gamma: 1.0
+  estimator: pdis
 
 # Table B.6 (Half-Cheetah) with n = 5 episodes a batch, a memory of C = 5 batches and h = (R - min R)^2 (power 2;
 # the table's shift kept: the returns start negative). Screened on the native vector env at 1M steps, seeds 0 and 1

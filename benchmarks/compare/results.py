@@ -628,7 +628,15 @@ def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = N
     copied = []
     _mkdir(destination / RUNS)
     if (destination / "study.json").is_file():  # both folders' runs described (the destination's fields first)
+        source_fingerprints = record.get("fingerprints", {})
         record = merge_records(record, read_record(destination))
+        # ... but a run that arrives carries its own settings' fingerprint (the destination may still record that of
+        # a run of the same name made with other settings and moved away), so the report does not call it stale
+        arriving = {run_id for run_id in wanted if not check_run(run_folder(destination, run_id)).finished}
+        record["fingerprints"] = {
+            **record.get("fingerprints", {}),
+            **{run_id: source_fingerprints[run_id] for run_id in arriving if run_id in source_fingerprints},
+        }
     write_atomically(destination / "study.json", json.dumps(record, indent=1))
     for run_id in wanted:
         final = run_folder(destination, run_id)
