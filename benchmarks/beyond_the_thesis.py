@@ -32,7 +32,6 @@ time per million steps.
 """
 
 import argparse
-import inspect
 import math
 import multiprocessing
 import os
@@ -258,13 +257,12 @@ def check_settings(task: str, variant: str) -> dict[str, Any]:
 
     :raises ValueError: naming the variant, the task and the refused parameter
     """
+    from sb3_po2pe.common.episodic_algorithm import check_construction_arguments
     from sb3_po2pe.po2pe.po2pe import PO2PE, check_hyperparameters
 
     kwargs = settings(task, variant)
-    parameters = inspect.signature(PO2PE.__init__).parameters.values()
-    defaults = {p.name: p.default for p in parameters if p.default is not inspect.Parameter.empty}
     try:
-        check_hyperparameters(**{**defaults, **kwargs})
+        check_construction_arguments(PO2PE, check_hyperparameters, **kwargs)
     except ValueError as error:
         raise ValueError(f"variant {variant!r} on {task}: {error}") from error
     return kwargs

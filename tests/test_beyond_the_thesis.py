@@ -9,6 +9,7 @@ import yaml
 
 from benchmarks import beyond_the_thesis
 from benchmarks.beyond_the_thesis import target_verdict
+from benchmarks.compare.studies import RLLAB_TASKS
 
 
 def test_a_variants_policy_keywords_add_to_the_entrys() -> None:
@@ -60,19 +61,9 @@ def test_native_runs_keep_the_batches_episodes_at_the_steps_consumed(tmp_path) -
     assert metrics["seconds_per_million"] == pytest.approx(float(data["wall"]) / float(data["steps"]) * 1e6)
 
 
-TASKS = (
-    "RllabCartPole-v0",
-    "RllabMountainCar-v0",
-    "RllabInvertedDoublePendulum-v5",
-    "RllabSwimmer-v5",
-    "RllabHopper-v5",
-    "RllabHalfCheetah-v5",
-)
-
-
 def test_the_fast_variants_pass_po2pes_checks_on_every_task_but_the_refused_pairs() -> None:
     refused = {}
-    for task in TASKS:
+    for task in RLLAB_TASKS:
         for variant in ("fast", "fast_no_cv", "fast_cv", "fast_pdis", "fast_pdis_shift", "fast_is_power2", "fast_scaled"):
             try:
                 beyond_the_thesis.check_settings(task, variant)

@@ -7,7 +7,7 @@ import inspect
 import io
 import pathlib
 import warnings
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, ClassVar, TypeVar, Union
 
 import numpy as np
@@ -37,7 +37,7 @@ from sb3_po2pe.common.validation import check_integer, check_real
 SelfEpisodicAlgorithm = TypeVar("SelfEpisodicAlgorithm", bound="EpisodicAlgorithm")
 
 _NOISE_BLOCK = 256
-__all__ = ["DEFAULT_MAX_EPISODE_LENGTH", "EpisodicAlgorithm", "check_episodic_hyperparameters"]
+__all__ = ["DEFAULT_MAX_EPISODE_LENGTH", "EpisodicAlgorithm", "check_construction_arguments", "check_episodic_hyperparameters"]
 
 
 class EpisodicAlgorithm(EpisodeCollection, OnPolicyAlgorithm):
@@ -469,3 +469,28 @@ def check_episodic_hyperparameters(
     if max_episode_length is not None:
         check_integer("max_episode_length", max_episode_length, 1)
     check_policy_kwargs(policy_kwargs)
+
+
+def check_construction_arguments(cls: type, check: Callable[..., None], **given: Any) -> None:
+    """
+    Raise the ``ValueError`` that constructing ``cls`` with the keyword arguments ``given`` would raise, without
+    building anything: ``given`` over the defaults of ``cls``'s signature (other keys ignored), checked by
+    :func:`check_episodic_hyperparameters` and by ``check``, the algorithm's own ``check_hyperparameters``.
+
+    :param cls: an :class:`EpisodicAlgorithm` subclass
+    :param check: its module's ``check_hyperparameters``
+    :param given: keyword arguments of ``cls``
+    """
+    defaults = {
+        name: parameter.default
+        for name, parameter in inspect.signature(cls).parameters.items()
+        if parameter.default is not inspect.Parameter.empty
+    }
+    values = {**defaults, **{key: value for key, value in given.items() if key in defaults}}
+    check_episodic_hyperparameters(
+        n_episodes=values["n_episodes"],
+        gamma=values["gamma"],
+        max_episode_length=values["max_episode_length"],
+        policy_kwargs=values["policy_kwargs"],
+    )
+    check(**values)

@@ -12,7 +12,6 @@ construction, instead of letting the error end the whole search.
 import contextlib
 import contextvars
 import functools
-import inspect
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, Any
 
@@ -92,22 +91,10 @@ def _prune_if_invalid(cls: type, check: Callable[..., None], entry: dict[str, An
     """
     import optuna
 
-    from sb3_po2pe.common.episodic_algorithm import check_episodic_hyperparameters
+    from sb3_po2pe.common.episodic_algorithm import check_construction_arguments
 
-    defaults = {
-        name: parameter.default
-        for name, parameter in inspect.signature(cls).parameters.items()
-        if parameter.default is not inspect.Parameter.empty
-    }
-    values = {**defaults, **{key: value for key, value in entry.items() if key in defaults}, **sampled}
     try:
-        check_episodic_hyperparameters(
-            n_episodes=values["n_episodes"],
-            gamma=values["gamma"],
-            max_episode_length=values["max_episode_length"],
-            policy_kwargs=values["policy_kwargs"],
-        )
-        check(**values)
+        check_construction_arguments(cls, check, **{**entry, **sampled})
     except ValueError as error:
         raise optuna.TrialPruned(f"invalid hyper-parameters with the zoo entry's: {error}") from error
 
