@@ -120,18 +120,45 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
         ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, shift_return=True)),
     ),
     "fast_is_power2": (
-        "the task's entry of po2pe_fast.yml with the trajectory-wise estimator and h = R^2 (the double pendulum's entry "
-        "until 2026-12-18)",
-        ("po2pe_fast.yml", dict(estimator="is", power=2.0)),
+        "the task's entry of po2pe_fast.yml with n = 5, C = 5, the trajectory-wise estimator and h = R^2 (the double "
+        "pendulum's entry until 2026-12-18)",
+        ("po2pe_fast.yml", dict(estimator="is", power=2.0, n_episodes=5, capacity=5)),
     ),
     "fast_cv": (
         "the task's entry of po2pe_fast.yml with the control variate (ρ-weighted, least-squares b)",
         ("po2pe_fast.yml", dict(control_variate=True)),
     ),
     "fast_pdis": (
-        "the task's entry of po2pe_fast.yml with per-decision importance sampling (h = R: PDIS needs power 1; no "
-        "control variate, which PDIS does not take)",
-        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False)),
+        "the task's entry of po2pe_fast.yml with n = 5, C = 5 and per-decision importance sampling (h = R: PDIS needs "
+        "power 1; no control variate, which PDIS does not take; the double pendulum's entry on 2026-12-18)",
+        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, n_episodes=5, capacity=5)),
+    ),
+    "fast_threshold150": (
+        "the task's entry of po2pe_fast.yml with n = 5, C = 5 and max_log_divergence = 150 (1.7× the default, a longer "
+        "step)",
+        ("po2pe_fast.yml", dict(max_log_divergence=150.0, n_episodes=5, capacity=5)),
+    ),
+    "fast_threshold300": (
+        "the task's entry of po2pe_fast.yml with n = 5, C = 5 and max_log_divergence = 300 (3.4× the default; the "
+        "Swimmer's entry's)",
+        ("po2pe_fast.yml", dict(max_log_divergence=300.0, n_episodes=5, capacity=5)),
+    ),
+    "fast_n3": (
+        "the task's entry of po2pe_fast.yml with n = 3 episodes a batch and a memory of C = 5 batches (more, smaller "
+        "updates, a smaller memory)",
+        ("po2pe_fast.yml", dict(n_episodes=3, capacity=5)),
+    ),
+    "fast_n3_C8": (
+        "the task's entry of po2pe_fast.yml with n = 3 episodes a batch and a memory of C = 8 batches (24 episodes)",
+        ("po2pe_fast.yml", dict(n_episodes=3, capacity=8)),
+    ),
+    "fast_n2_C12": (
+        "the task's entry of po2pe_fast.yml with n = 2 episodes a batch and a memory of C = 12 batches (24 episodes)",
+        ("po2pe_fast.yml", dict(n_episodes=2, capacity=12)),
+    ),
+    "fast_n3_C12": (
+        "the task's entry of po2pe_fast.yml with n = 3 episodes a batch and a memory of C = 12 batches (36 episodes)",
+        ("po2pe_fast.yml", dict(n_episodes=3, capacity=12)),
     ),
     "fast_scaled": (
         "the task's entry of po2pe_fast.yml without the control variate, the step where the observations have unit scale "

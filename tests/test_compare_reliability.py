@@ -398,6 +398,43 @@ def test_a_restored_run_brings_its_own_fingerprint_and_a_kept_run_keeps_the_dest
     assert all(fingerprints[s.run_id] == s.fingerprint() for s in SPECS[2:])
 
 
+def test_a_reports_archive_replaces_a_run_of_the_same_name_with_other_files_and_keeps_the_old_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a study reported into an archive; then one of its runs is made again with other results (an entry changed, the
+    # old run moved away) and the study reported into the same archive: the archive must hold the new run, which its
+    # tables report, and the old one set aside, not a stale run under the new tables
+    out = study_folder(tmp_path / "study")
+    archive = tmp_path / "archive"
+    report.report(out, original_path=None, into=archive, archive=True)
+    changed = SPECS[0]
+    old_files = snapshot(results.run_folder(archive, changed.run_id))
+    (out / "aside").mkdir()
+    os.replace(results.run_folder(out, changed.run_id), out / "aside" / changed.run_id)
+    results.write_run(out, changed, run_result(changed.algorithm, changed.seed + 7), 1)  # other returns, same name
+    write_record(out, SPECS, fingerprints={**{s.run_id: s.fingerprint() for s in SPECS}, changed.run_id: "remade"})
+    kept = snapshot(results.run_folder(archive, SPECS[1].run_id))
+    capsys.readouterr()
+    report.report(out, original_path=None, into=archive, archive=True)
+    message = capsys.readouterr().err
+    assert f"1 run(s) of {archive} replaced" in message and changed.run_id in message and "superseded" in message
+    assert results.same_files(results.run_folder(archive, changed.run_id), results.run_folder(out, changed.run_id))
+    assert results.read_record(archive)["fingerprints"][changed.run_id] == "remade"  # the arriving run's, not the old
+    assert snapshot(results.run_folder(archive, SPECS[1].run_id)) == kept  # an identical run is left alone
+    (superseded,) = (archive / results.SUPERSEDED).iterdir()
+    assert superseded.name.startswith(changed.run_id) and snapshot(superseded) == old_files
+    # the archive, read again, gives the tables it was written with
+    again = report.report(archive, original_path=None, into=tmp_path / "again")
+    pd.testing.assert_frame_equal(
+        pd.read_csv(again / "final_return_per_run.csv"), pd.read_csv(archive / "final_return_per_run.csv")
+    )
+    # restore still keeps a destination's finished run, even when the source's differs
+    fresh = study_folder(tmp_path / "fresh")
+    before = snapshot(fresh / "runs")
+    assert results.copy_runs(archive, fresh) == []
+    assert snapshot(fresh / "runs") == before
+
+
 # -------------------------------------------------------------------------------------------------
 # 4. One writer per study folder; a staging folder per writer
 # -------------------------------------------------------------------------------------------------

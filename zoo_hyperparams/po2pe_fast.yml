@@ -86,20 +86,21 @@ RllabSwimmer-v5:
   gamma: 1.0
   max_log_divergence: 300.0
 
-# Table B.2 (double pendulum) with n = 5 episodes a batch, a memory of C = 5 batches (the Cartpole's change) and
-# per-decision importance sampling (estimator: pdis, thesis §5.4; it needs h = R, power 1; 2026-12-18). Until then
-# the entry had the trajectory-wise estimator with h = R^2 (Table B.9's β = 2; variant fast_is_power2): in the six-task
-# peers study's five seeds (0, 3, 11, 16, 19, one env, 1M steps) 2140 [1445, 2834], against 3390 [3087, 3609] with
-# PDIS (+1251 [380, 2122] seed by seed). Earlier screens on the native vector env, seeds 0 and 1: h = R^2 2433
-# against 1311 with h = R, 675 for n = 10, C = 3, 452 for n = 20, 393 for n = 10 (C = 1), PDIS 2816.
+# Table B.2 (double pendulum) with per-decision importance sampling (estimator: pdis, thesis §5.4; it needs h = R,
+# power 1), n = 3 episodes a batch and a memory of C = 8 batches (2026-12-18). One env, 1M steps: 3741 [3496, 3945]
+# over seeds 0-6, 11, 16, 19 against 3125 [2840, 3394] for n = 5, C = 5 (+616 [276, 977] seed by seed; +927
+# [309, 1410] on seeds 1, 2, 4, 5, 6 chosen before the runs); 4000 on 9 of 10 seeds against 2; 4500 on none
+# (docs/beyond-the-thesis.md). Before: n = 5, C = 5 with PDIS, and before that the trajectory-wise estimator with
+# h = R^2 (variant fast_is_power2; 2140 [1445, 2834] against 3390 [3087, 3609] with PDIS on the peers' seeds). Not
+# better: max_log_divergence 150 (level) or 300 (two seeds of five collapse), n = 3 with C = 5 (-399 on three seeds).
 RllabInvertedDoublePendulum-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
   policy_kwargs: "dict(log_std_init=-1.0)"
   n_envs: 1
-  n_episodes: 5
+  n_episodes: 3
   delta: 0.99
-  capacity: 5
+  capacity: 8
   inner_iterations: 1
   max_offline_iterations: 10
   penalization: true
@@ -136,7 +137,9 @@ RllabHalfCheetah-v5:
 # table). Not competitive, and not better than the thesis's settings: on the native vector env at 1M steps
 # (docs/beyond-the-thesis.md, "Where it still falls short") 130 on seed 0 against the reference's 74 [66, 82]
 # (seeds 0, 1) and 87 [77, 98] with h = R^2; in the six-task peers study (one env, seeds 0, 3, 11) 88.3 [33.4, 164.2]
-# against the reference's 104 [88, 122] and modern TRPO's 366 [364, 370]. No screened change helps on this task.
+# against the reference's 104 [88, 122] and modern TRPO's 366 [364, 370]. No screened change helps on this task:
+# PDIS on r - min r (variant fast_pdis_shift, one env, 1M steps) gave +75 [33, 124] on the peers' seeds 0, 3, 11, 16,
+# 19 but -20.9 [-73.6, 22.2] on seeds 1, 2, 4, 5, 6 chosen before the runs (+26.9 [-17.2, 70.9] over the ten).
 RllabHopper-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"

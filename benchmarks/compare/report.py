@@ -723,7 +723,9 @@ def report(
     :param machine: the machine's description for the summary (default: the CPU count recorded by ``run``)
     :param archive: also copy ``study.json`` and the finished runs the report is made of into ``into``
         (:func:`benchmarks.compare.results.copy_runs`): the folder written is then itself a study folder, which
-        ``report`` can read again and ``restore`` can copy back into a study folder to resume or extend it
+        ``report`` can read again and ``restore`` can copy back into a study folder to resume or extend it; a run of
+        ``into`` whose files differ from the study's run of that name is replaced, the old one set aside in
+        ``into/superseded/``
     :param published: ``into`` is the study's published folder (its summary then shows ``report --publish``; an
         archive elsewhere shows ``report --into`` that folder)
     :return: the folder written
@@ -752,7 +754,15 @@ def report(
     shown = into if archive and not published else None
     (into / "summary.md").write_text(summary(data, out, tables, pngs, "", machine, into=shown) + "\n")
     if archive and Path(into).resolve() != Path(out).resolve():
-        results.copy_runs(out, into, data.scan.finished)
+        # the archive holds what the report is made of: a run of the same name with other files is replaced
+        before = {run_id for run_id in data.scan.finished if results.check_run(results.run_folder(into, run_id)).finished}
+        replaced = sorted(before & set(results.copy_runs(out, into, data.scan.finished, replace_differing=True)))
+        if replaced:
+            print(
+                f"{len(replaced)} run(s) of {into} replaced by {out}'s runs of the same name, whose files differ "
+                f"({', '.join(replaced)}); the old ones are in {Path(into) / results.SUPERSEDED}/",
+                file=sys.stderr,
+            )
     return into
 
 

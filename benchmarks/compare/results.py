@@ -8,6 +8,7 @@ Layout of a study folder (``--out DIR``)::
                      episodes.csv.gz one row per episode, iterations.csv one row per iteration, info.json
     DIR/failures.jsonl               every failed attempt (run, attempt, error)
     DIR/damaged/<run_id>.<time>/     a run folder that did not match its info.json, set aside when it was redone
+    DIR/superseded/<run_id>.<time>/  a report archive's run replaced by the study's run of that name with other files
     DIR/iterations.csv               tidy: one row per run × iteration (and the original logs' rows)
     DIR/episodes.csv.gz              tidy: one row per run × episode
     DIR/.lock                        held by the ``run`` writing into the folder (:func:`study_lock`)
@@ -17,7 +18,8 @@ Its ``info.json`` records the SHA-256 and the row count of every file the result
 (:data:`CHECKED_FILES`); a run counts as finished only when its files match (:func:`check_run`). Run folders
 written before ``info.json`` held hashes count as finished when their row counts match ``info.json``'s
 ``episodes`` and ``iterations`` and their files are readable, and get their hashes recorded by
-:func:`upgrade_legacy_runs`. Nothing here deletes a run's data: a folder that is replaced is moved to ``damaged/``.
+:func:`upgrade_legacy_runs`. Nothing here deletes a run's data: a folder that is replaced is moved to ``damaged/``
+or ``superseded/``.
 """
 
 import contextlib
@@ -42,6 +44,8 @@ from benchmarks.compare.training import RunResult
 
 RUNS = "runs"
 DAMAGED = "damaged"
+#: where a report's archive sets aside a run replaced by a different run of the same name (never deleted)
+SUPERSEDED = "superseded"
 LOCK = ".lock"
 ROLLING_WINDOW = 100
 KEYS = ["algorithm", "task", "setting", "seed"]
@@ -607,17 +611,32 @@ def check_destination(source: Path, destination: Path) -> dict[str, Any]:
     return record
 
 
-def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = None) -> list[str]:
+def same_files(first: Path, second: Path) -> bool:
+    """Whether two run folders hold the same files (the SHA-256 of every file of :data:`CHECKED_FILES`; ``info.json``
+    is not compared: a run made again differs in its episodes' wall times, which ``episodes.csv.gz`` holds)."""
+    return all(
+        (first / name).is_file() and (second / name).is_file() and _sha256(first / name) == _sha256(second / name)
+        for name in CHECKED_FILES
+    )
+
+
+def copy_runs(
+    source: Path, destination: Path, run_ids: Iterable[str] | None = None, *, replace_differing: bool = False
+) -> list[str]:
     """
     Copy finished runs from one study folder into another, with its ``study.json`` (merged with the destination's,
     :func:`merge_records`, if it has one): each run
     through a staging folder renamed into place, so that a copy that fails leaves nothing half-written. Runs already
-    finished in the destination are kept as they are; damaged runs of the source are not copied.
+    finished in the destination are kept as they are (``restore``), unless ``replace_differing`` and their files
+    differ from the source's run of the same name (a report's archive, which must hold what the report is made of):
+    such a run is then set aside in ``DIR/superseded/<run_id>.<time>.<random>/``, never deleted, and replaced.
+    Damaged runs of the source are not copied.
 
     :param source: the study folder holding the runs
     :param destination: the study folder receiving them (created if needed)
     :param run_ids: only these runs (default: every finished run of the source)
-    :return: the runs copied, sorted
+    :param replace_differing: replace the destination's finished runs whose files differ from the source's
+    :return: the runs copied (replacements included), sorted
     :raises ValueError: when the source is not a study folder, or its ``study.json`` holds another study or budget
         than the destination's
     """
@@ -625,6 +644,13 @@ def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = N
     destination = Path(destination)
     scan = scan_runs(source)
     wanted = sorted(scan.finished if run_ids is None else set(run_ids) & set(scan.finished))
+    replaced = {
+        run_id
+        for run_id in wanted
+        if replace_differing
+        and check_run(run_folder(destination, run_id)).finished
+        and not same_files(run_folder(source, run_id), run_folder(destination, run_id))
+    }
     copied = []
     _mkdir(destination / RUNS)
     if (destination / "study.json").is_file():  # both folders' runs described (the destination's fields first)
@@ -632,7 +658,7 @@ def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = N
         record = merge_records(record, read_record(destination))
         # ... but a run that arrives carries its own settings' fingerprint (the destination may still record that of
         # a run of the same name made with other settings and moved away), so the report does not call it stale
-        arriving = {run_id for run_id in wanted if not check_run(run_folder(destination, run_id)).finished}
+        arriving = replaced | {run_id for run_id in wanted if not check_run(run_folder(destination, run_id)).finished}
         record["fingerprints"] = {
             **record.get("fingerprints", {}),
             **{run_id: source_fingerprints[run_id] for run_id in arriving if run_id in source_fingerprints},
@@ -640,16 +666,22 @@ def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = N
     write_atomically(destination / "study.json", json.dumps(record, indent=1))
     for run_id in wanted:
         final = run_folder(destination, run_id)
+        aside: str | None = None  # where the destination's folder of that name goes once the copy is complete
         if final.exists():
-            if check_run(final).finished:  # the destination's own finished run: kept
+            if run_id in replaced:  # another run of the same name: set aside, never deleted
+                aside = SUPERSEDED
+            elif check_run(final).finished:  # the destination's own finished run: kept
                 continue
-            _set_aside(destination, run_id)  # a damaged folder of the destination: set aside, never deleted
+            else:
+                aside = DAMAGED  # a damaged folder of the destination: set aside, never deleted
         staging = Path(tempfile.mkdtemp(prefix=f".{run_id}.", suffix=".partial", dir=final.parent))
         try:
             for name in COPIED_FILES:
                 shutil.copy2(run_folder(source, run_id) / name, staging / name)
             if not check_run(staging).finished:  # pragma: no cover - the source was checked just before
                 raise ValueError(f"{run_folder(source, run_id)}: changed while it was copied")
+            if aside is not None:  # only now: a copy that fails leaves the destination's folder where it was
+                _set_aside(destination, run_id, aside)
             os.replace(staging, final)
         except BaseException:
             shutil.rmtree(staging, ignore_errors=True)
@@ -658,9 +690,10 @@ def copy_runs(source: Path, destination: Path, run_ids: Iterable[str] | None = N
     return copied
 
 
-def _set_aside(out: Path, run_id: str) -> None:
-    """Move a study folder's run folder to ``DIR/damaged/<run_id>.<time>.<random>/`` (never deleted)."""
-    aside = Path(out) / DAMAGED / f"{run_id}.{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
+def _set_aside(out: Path, run_id: str, where: str | None = None) -> None:
+    """Move a study folder's run folder to ``DIR/<where>/<run_id>.<time>.<random>/`` (default ``damaged``; never
+    deleted)."""
+    aside = Path(out) / (where or DAMAGED) / f"{run_id}.{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}"
     os.replace(run_folder(out, run_id), Path(tempfile.mkdtemp(prefix=aside.name + ".", dir=_mkdir(aside.parent))))
 
 

@@ -14,3 +14,4 @@ RllabCartPole-v0:
   power: 1.0
   alpha: 2.0
   gamma: 1.0
+  control_variate: true

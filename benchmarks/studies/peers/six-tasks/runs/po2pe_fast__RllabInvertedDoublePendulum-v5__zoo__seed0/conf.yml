@@ -3,14 +3,15 @@ RllabInvertedDoublePendulum-v5:
   policy: LinearPolicy
   policy_kwargs: dict(log_std_init=-1.0)
   n_envs: 1
-  n_episodes: 5
+  n_episodes: 3
   delta: 0.99
-  capacity: 5
+  capacity: 8
   inner_iterations: 1
   max_offline_iterations: 10
   penalization: true
   shift_return: false
   step_size: 2.0
-  power: 2.0
+  power: 1.0
   alpha: 2.0
   gamma: 1.0
+  estimator: pdis
