@@ -148,18 +148,14 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
         "updates, a smaller memory)",
         ("po2pe_fast.yml", dict(n_episodes=3, capacity=5)),
     ),
-    "fast_n3_C8": (
-        "the task's entry of po2pe_fast.yml with n = 3 episodes a batch and a memory of C = 8 batches (24 episodes)",
-        ("po2pe_fast.yml", dict(n_episodes=3, capacity=8)),
-    ),
-    "fast_n2_C12": (
-        "the task's entry of po2pe_fast.yml with n = 2 episodes a batch and a memory of C = 12 batches (24 episodes)",
-        ("po2pe_fast.yml", dict(n_episodes=2, capacity=12)),
-    ),
-    "fast_n3_C12": (
-        "the task's entry of po2pe_fast.yml with n = 3 episodes a batch and a memory of C = 12 batches (36 episodes)",
-        ("po2pe_fast.yml", dict(n_episodes=3, capacity=12)),
-    ),
+    **{
+        f"fast_n{n}_C{capacity}": (
+            f"the task's entry of po2pe_fast.yml with n = {n} episodes a batch and a memory of C = {capacity} batches "
+            f"({n * capacity} episodes)",
+            ("po2pe_fast.yml", dict(n_episodes=n, capacity=capacity)),
+        )
+        for n, capacity in ((3, 8), (2, 12), (3, 12))
+    },
     "fast_scaled": (
         "the task's entry of po2pe_fast.yml without the control variate, the step where the observations have unit scale "
         "over the memory",
@@ -380,12 +376,13 @@ def report(
     header = ["variant", "seeds"] + [f"steps to {t:g}" for t in thresholds]
     header += [f"return at {budget / 1e3:.0f}k [95 % CI]", "CI width", "s per 1M steps"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    asked_seeds = set(seeds) if seeds is not None else set()
     for variant in variants:
         folder = variant_folder(out, task, variant, native)
         names = os.listdir(folder) if os.path.isdir(folder) else []
         found = sorted(int(name[: -len(".npz")]) for name in names if re.fullmatch(r"\d+\.npz", name))  # not a .tmp
-        chosen = found if seeds is None else [seed for seed in found if seed in set(seeds)]  # seed order
-        asked = len(found) if seeds is None else len(set(seeds))
+        chosen = found if seeds is None else [seed for seed in found if seed in asked_seeds]  # seed order
+        asked = len(found) if seeds is None else len(asked_seeds)
         if not chosen:
             if seeds is not None:
                 lines.append("| " + " | ".join([variant, f"0 of {asked}"] + ["–"] * (len(header) - 2)) + " |")

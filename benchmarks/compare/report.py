@@ -755,14 +755,7 @@ def report(
     (into / "summary.md").write_text(summary(data, out, tables, pngs, "", machine, into=shown) + "\n")
     if archive and Path(into).resolve() != Path(out).resolve():
         # the archive holds what the report is made of: a run of the same name with other files is replaced
-        before = {run_id for run_id in data.scan.finished if results.check_run(results.run_folder(into, run_id)).finished}
-        replaced = sorted(before & set(results.copy_runs(out, into, data.scan.finished, replace_differing=True)))
-        if replaced:
-            print(
-                f"{len(replaced)} run(s) of {into} replaced by {out}'s runs of the same name, whose files differ "
-                f"({', '.join(replaced)}); the old ones are in {Path(into) / results.SUPERSEDED}/",
-                file=sys.stderr,
-            )
+        results.copy_runs(out, into, data.scan.finished, replace_differing=True)
     return into
 
 

@@ -29,6 +29,7 @@ import json
 import os
 import platform
 import shutil
+import sys
 import tempfile
 import time
 from collections.abc import Iterable, Iterator
@@ -611,17 +612,29 @@ def check_destination(source: Path, destination: Path) -> dict[str, Any]:
     return record
 
 
-def same_files(first: Path, second: Path) -> bool:
-    """Whether two run folders hold the same files (the SHA-256 of every file of :data:`CHECKED_FILES`; ``info.json``
-    is not compared: a run made again differs in its episodes' wall times, which ``episodes.csv.gz`` holds)."""
+def _same_hashes(first: RunCheck, second: RunCheck) -> bool:
+    """Whether two finished runs' checks found the same SHA-256 for every file of :data:`CHECKED_FILES`."""
     return all(
-        (first / name).is_file() and (second / name).is_file() and _sha256(first / name) == _sha256(second / name)
+        first.files is not None and second.files is not None and first.files[name]["sha256"] == second.files[name]["sha256"]
         for name in CHECKED_FILES
     )
 
 
+def same_files(first: Path, second: Path) -> bool:
+    """Whether two finished run folders hold the same files (the SHA-256 of every file of :data:`CHECKED_FILES`;
+    ``info.json`` is not compared: a run made again differs in its episodes' wall times, which ``episodes.csv.gz``
+    holds)."""
+    checks = check_run(first), check_run(second)
+    return checks[0].finished and checks[1].finished and _same_hashes(*checks)
+
+
 def copy_runs(
-    source: Path, destination: Path, run_ids: Iterable[str] | None = None, *, replace_differing: bool = False
+    source: Path,
+    destination: Path,
+    run_ids: Iterable[str] | None = None,
+    *,
+    replace_differing: bool = False,
+    stream: TextIO | None = None,
 ) -> list[str]:
     """
     Copy finished runs from one study folder into another, with its ``study.json`` (merged with the destination's,
@@ -636,6 +649,7 @@ def copy_runs(
     :param destination: the study folder receiving them (created if needed)
     :param run_ids: only these runs (default: every finished run of the source)
     :param replace_differing: replace the destination's finished runs whose files differ from the source's
+    :param stream: where the replaced runs are named (default ``sys.stderr``)
     :return: the runs copied (replacements included), sorted
     :raises ValueError: when the source is not a study folder, or its ``study.json`` holds another study or budget
         than the destination's
@@ -644,13 +658,9 @@ def copy_runs(
     destination = Path(destination)
     scan = scan_runs(source)
     wanted = sorted(scan.finished if run_ids is None else set(run_ids) & set(scan.finished))
-    replaced = {
-        run_id
-        for run_id in wanted
-        if replace_differing
-        and check_run(run_folder(destination, run_id)).finished
-        and not same_files(run_folder(source, run_id), run_folder(destination, run_id))
-    }
+    existing = {run_id: check_run(run_folder(destination, run_id)) for run_id in wanted}  # each checked once
+    kept = {run_id for run_id, check in existing.items() if check.finished}
+    replaced = {run_id for run_id in kept if replace_differing and not _same_hashes(scan.checks[run_id], existing[run_id])}
     copied = []
     _mkdir(destination / RUNS)
     if (destination / "study.json").is_file():  # both folders' runs described (the destination's fields first)
@@ -658,7 +668,7 @@ def copy_runs(
         record = merge_records(record, read_record(destination))
         # ... but a run that arrives carries its own settings' fingerprint (the destination may still record that of
         # a run of the same name made with other settings and moved away), so the report does not call it stale
-        arriving = replaced | {run_id for run_id in wanted if not check_run(run_folder(destination, run_id)).finished}
+        arriving = set(wanted) - (kept - replaced)
         record["fingerprints"] = {
             **record.get("fingerprints", {}),
             **{run_id: source_fingerprints[run_id] for run_id in arriving if run_id in source_fingerprints},
@@ -670,7 +680,7 @@ def copy_runs(
         if final.exists():
             if run_id in replaced:  # another run of the same name: set aside, never deleted
                 aside = SUPERSEDED
-            elif check_run(final).finished:  # the destination's own finished run: kept
+            elif run_id in kept:  # the destination's own finished run: kept
                 continue
             else:
                 aside = DAMAGED  # a damaged folder of the destination: set aside, never deleted
@@ -687,6 +697,12 @@ def copy_runs(
             shutil.rmtree(staging, ignore_errors=True)
             raise
         copied.append(run_id)
+    if replaced:
+        print(
+            f"{len(replaced)} run(s) of {destination} replaced by {source}'s runs of the same name, whose files differ "
+            f"({', '.join(sorted(replaced))}); the old ones are in {destination / SUPERSEDED}/",
+            file=stream if stream is not None else sys.stderr,
+        )
     return copied
 
 
