@@ -156,6 +156,19 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
         )
         for n, capacity in ((3, 8), (2, 12), (3, 12))
     },
+    **{
+        f"fast_delta{delta}": (
+            f"the task's entry of po2pe_fast.yml with δ = {delta} (a larger confidence penalty, (1 - δ) / δ = "
+            f"{(1 - delta) / delta:.3g})",
+            ("po2pe_fast.yml", dict(delta=delta)),
+        )
+        for delta in (0.9, 0.75)
+    },
+    "fast_bisection": (
+        "the task's entry of po2pe_fast.yml with the step taken to the divergence threshold by bisection (instead of up "
+        "to a factor 2 short of it)",
+        ("po2pe_fast.yml", dict(step_search="bisection")),
+    ),
     "fast_scaled": (
         "the task's entry of po2pe_fast.yml without the control variate, the step where the observations have unit scale "
         "over the memory",

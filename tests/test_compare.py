@@ -411,6 +411,20 @@ def test_original_logs_from_a_checkout(tmp_path: Path) -> None:
         original_logs.load(tmp_path / "missing")
 
 
+def test_original_trpo_logs_without_an_iteration_column_count_their_rows_from_1(tmp_path: Path) -> None:
+    # the authors' TRPO csvs (baselines' logger) have these columns and no Iteration: one row per iteration
+    folder = tmp_path / "cartpole" / "trpo"
+    folder.mkdir(parents=True)
+    header = "EpLenMean,Step_size,meankl,EpThisIter,TimeElapsed,DiscEpRewMean,EpisodesSoFar,EpRewMean,TimestepsSoFar"
+    lines = [header, "8.4,1.0,0.0095,100,8.3,2.0,100,73.9,839", "9.9,1.0,0.0092,100,14.7,1.9,200,89.1,1831"]
+    (folder / "RLLAB.CARTPOLE_maxkl=0.01_seed=0_1621769460.44.csv").write_text("\n".join(lines) + "\n")
+    rows = original_logs.load(tmp_path)
+    assert rows["iteration"].tolist() == [1, 2]
+    assert rows["episodes"].tolist() == [100, 200] and rows["timesteps"].tolist() == [839, 1831]
+    assert rows["batch_return_mean"].tolist() == [73.9, 89.1]
+    assert set(rows["algorithm"]) == {"trpo"} and set(rows["seed"]) == {0}
+
+
 # -------------------------------------------------------------------------------------------------
 # Report from a fixed results folder
 # -------------------------------------------------------------------------------------------------

@@ -124,6 +124,9 @@ def _read_run(path: Path, root: Path) -> pd.DataFrame | None:
     if meta is None:
         return None
     frame = pd.read_csv(path)
+    if "Iteration" not in frame.columns and "EpisodesSoFar" in frame.columns:
+        # the authors' TRPO logs (baselines' logger) have no Iteration column: one row is one iteration
+        frame["Iteration"] = np.arange(1, len(frame) + 1)
     needed = {
         "Iteration": "iteration",
         "EpisodesSoFar": "episodes",
