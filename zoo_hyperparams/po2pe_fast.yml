@@ -93,8 +93,8 @@ RllabSwimmer-v5:
 # (docs/beyond-the-thesis.md). Before: n = 5, C = 5 with PDIS, and before that the trajectory-wise estimator with
 # h = R^2 (variant fast_is_power2; 2140 [1445, 2834] against 3390 [3087, 3609] with PDIS on the peers' seeds). Not
 # better: max_log_divergence 150 (level) or 300 (two seeds of five collapse), n = 3 with C = 5 (-399 on three seeds);
-# after the change, on the peers' seeds: max_log_divergence 44.36 (-86), delta 0.9 (-832, one seed collapses) and the
-# step to the threshold by bisection (+6 [-724, 781], level).
+# after the change, on the peers' seeds: max_log_divergence 44.36 (-86), delta 0.9 (-832, one seed collapses), delta
+# 0.999 (-1038, two seeds stall) and the step to the threshold by bisection (+6 [-724, 781], level).
 RllabInvertedDoublePendulum-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
