@@ -162,7 +162,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
             f"{(1 - delta) / delta:.3g}; 0.0101 at δ = 0.99)",
             ("po2pe_fast.yml", dict(delta=delta)),
         )
-        for delta in (0.999, 0.9, 0.75)
+        for delta in (0.999, 0.9)
     },
     "fast_bisection": (
         "the task's entry of po2pe_fast.yml with the step taken to the divergence threshold by bisection (instead of up "
