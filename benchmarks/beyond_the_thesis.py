@@ -119,6 +119,18 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
         "the task's entry of po2pe_fast.yml with per-decision importance sampling on r - min r (for negative rewards)",
         ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, shift_return=True)),
     ),
+    "fast_pdis_cv": (
+        "the task's entry of po2pe_fast.yml with per-decision importance sampling on r - min r and its per-time-step "
+        "control variate (a baseline per time step, leave one out)",
+        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=True, shift_return=True)),
+    ),
+    **{
+        f"fast_pdis_cv_n{n}": (
+            f"as fast_pdis_cv with n = {n} episodes a batch (more, smaller updates)",
+            ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=True, shift_return=True, n_episodes=n)),
+        )
+        for n in (10, 5)
+    },
     "fast_is_power2": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5, the trajectory-wise estimator and h = R^2 (the double "
         "pendulum's entry until 2026-12-18)",
@@ -130,7 +142,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     ),
     "fast_pdis": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5 and per-decision importance sampling (h = R: PDIS needs "
-        "power 1; no control variate, which PDIS does not take; the double pendulum's entry on 2026-12-18)",
+        "power 1; without the control variate; the double pendulum's entry on 2026-12-18)",
         ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, n_episodes=5, capacity=5)),
     ),
     "fast_threshold150": (

@@ -64,16 +64,19 @@ def test_native_runs_keep_the_batches_episodes_at_the_steps_consumed(tmp_path) -
 def test_the_fast_variants_pass_po2pes_checks_on_every_task_but_the_refused_pairs() -> None:
     refused = {}
     for task in RLLAB_TASKS:
-        for variant in ("fast", "fast_no_cv", "fast_cv", "fast_pdis", "fast_pdis_shift", "fast_is_power2", "fast_scaled"):
+        for variant in (
+            "fast", "fast_no_cv", "fast_cv", "fast_pdis", "fast_pdis_shift", "fast_pdis_cv", "fast_is_power2", "fast_scaled"
+        ):  # fmt: skip
             try:
                 beyond_the_thesis.check_settings(task, variant)
             except ValueError as error:
                 refused[(task, variant)] = str(error)
-    # the double pendulum's entry is PDIS, which takes neither the control variate nor the scaled step
-    assert set(refused) == {("RllabInvertedDoublePendulum-v5", "fast_cv"), ("RllabInvertedDoublePendulum-v5", "fast_scaled")}
-    assert "variant 'fast_cv'" in refused[("RllabInvertedDoublePendulum-v5", "fast_cv")]
-    assert "control_variate" in refused[("RllabInvertedDoublePendulum-v5", "fast_cv")]
+    # the double pendulum's entry is PDIS, which does not take the scaled step (it takes the control variate, per step)
+    assert set(refused) == {("RllabInvertedDoublePendulum-v5", "fast_scaled")}
+    assert "variant 'fast_scaled'" in refused[("RllabInvertedDoublePendulum-v5", "fast_scaled")]
+    assert "direction" in refused[("RllabInvertedDoublePendulum-v5", "fast_scaled")]
     assert beyond_the_thesis.check_settings("RllabCartPole-v0", "fast_pdis")["control_variate"] is False
+    assert beyond_the_thesis.check_settings("RllabInvertedDoublePendulum-v5", "fast_cv")["estimator"] == "pdis"
 
 
 def test_report_keeps_only_the_seeds_asked_for(tmp_path) -> None:

@@ -177,8 +177,6 @@ def test_po2pe_refuses_a_control_variate_it_cannot_use():
         PO2PE("LinearPolicy", "RllabCartPole-v0", control_variate="yes")
     with pytest.raises(ValueError, match="control_variate"):
         PO2PE("LinearPolicy", "RllabCartPole-v0", control_variate=1)
-    with pytest.raises(ValueError, match=r"control_variate.*pdis"):
-        PO2PE("LinearPolicy", "RllabCartPole-v0", estimator="pdis", shift_return=True, control_variate=True)
     for step_rule in ("bound", "trust_region"):
         with pytest.raises(ValueError, match=r"control_variate.*step_rule='divergence'"):
             PO2PE("LinearPolicy", "RllabCartPole-v0", step_rule=step_rule, control_variate=True)

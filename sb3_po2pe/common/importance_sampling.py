@@ -650,6 +650,13 @@ class TrajectoryBlocks:
             for trajectories, steps, rows, horizon in self.blocks
         ]
 
+    def unpad(self, per_block: list[th.Tensor]) -> th.Tensor:
+        """The inverse of :meth:`pad`: the blocks' ``(N_b, H_b)`` values back to one per stored step, shape ``(T,)``."""
+        flat = per_block[0].new_empty(len(self.positions))
+        for (_, steps, rows, _), values in zip(self.blocks, per_block, strict=True):
+            flat[steps] = values[rows, self.positions[steps]]
+        return flat
+
     def per_trajectory(self, per_block: list[th.Tensor]) -> th.Tensor:
         """One value per trajectory from the blocks' ``(..., N_b)`` values, as ``(..., N)`` in trajectory order."""
         return th.cat(per_block, dim=-1)[..., self._back]
@@ -879,6 +886,48 @@ def per_decision_bound(
         log_rewards, log_reward_bounds, log_weights_nu, log_weights_phi, log_c4_steps, log_c2_steps, penalization
     )
     return per_decision_bound_from_terms(terms, log_trajectory_weights, delta, penalization, confidence)
+
+
+def per_decision_control_variate(
+    log_q_step_gradient: th.Tensor, log_rho: th.Tensor, positions: th.Tensor, horizon: int
+) -> th.Tensor:
+    """
+    Beyond the thesis: the per-step coefficients ``κ_{τ,j} = b_j^{(-τ)} ρ_{τ,j}`` of a control variate for the moment
+    estimate's part of PDIS-PO²PE's search gradient ``∇_ν log L`` (P.10 of ``docs/pdis.md``): a baseline per time step.
+
+    - The estimate d̂ (P.4) depends on ν through the per-step ``log q_ν(a_j|s_j)`` of every prefix weight, so that part
+      of the gradient is ``Σ_τ Σ_j g_{τ,j} ∇ log q_ν(a_j|s_j)``, ``g_{τ,j} = ∂ log L / ∂ log q_ν(a_j|s_j)`` (the
+      confidence term depends on ν through its per-state integrals only).
+    - With ``ρ_{τ,j} = q_ν(τ_{0:j}) / Φ(τ_{0:j})`` (the prefix's), ``E[Σ_τ ρ_{τ,j} ∇ log q_ν(a_j|s_j)] = N E_ν[∇ log
+      q_ν(a_j|s_j)] = 0`` for every j (n trajectories from each component; whether a trajectory reaches step j is
+      decided before ``a_j``): for coefficients that do not depend on τ's own steps, the subtracted score has zero mean.
+    - ``b_j^{(-τ)} = Σ_{τ'≠τ} g_{τ',j} ρ_{τ',j} / Σ_{τ'≠τ} ρ_{τ',j}²``: the least-squares fit of g on ρ at step j over
+      the *other* trajectories that reach it (leave one out, so that no trajectory's own noise enters its baseline). It
+      is 0 (no baseline) where no other trajectory reaches j, and where τ's ρ dominates step j, ``Σ_{τ'≠τ} ρ_{τ',j}² <
+      ρ_{τ,j}² / 100``: the fit would be extrapolated from much smaller ρ. Only the largest ρ of a step can be in that
+      case, never with one batch at the target (all ρ = 1).
+    - With one batch at the target (C = 1, the first step: ρ = 1), by (P.6) ``g_{τ,j} ∝ -G_{τ,j}²``, the squared reward-to-go,
+      and the direction becomes ``Σ_τ Σ_j ∇ log q_ν(a_j|s_j) (G_{τ,j}² - mean_{τ'≠τ} G_{τ',j}²)``: G(PO)MDP with a baseline
+      per time step.
+
+    κ does not change when the ρ at one step are scaled together, so they are computed relative to the largest.
+
+    :param log_q_step_gradient: shape ``(T,)``, ``g`` at every stored step
+    :param log_rho: shape ``(T,)``, ``log q_ν(τ_{0:j}) - log Φ(τ_{0:j})`` at every stored step
+    :param positions: shape ``(T,)``, the time step j of every stored step (:func:`step_positions`)
+    :param horizon: the longest trajectory
+    :return: shape ``(T,)``, ``κ`` (to subtract as ``Σ κ log q_ν(a_j|s_j)``, κ held constant)
+    """
+    # a trajectory has one step at each position: its own step out of position j's sums leaves the trajectory out
+    largest = log_rho.new_full((horizon,), -math.inf).scatter_reduce(0, positions, log_rho, "amax")
+    rho = th.exp(log_rho - largest[positions])
+    numerator = log_rho.new_zeros(horizon).scatter_add(0, positions, log_q_step_gradient * rho)[positions]
+    denominator = log_rho.new_zeros(horizon).scatter_add(0, positions, rho * rho)[positions]
+    others_numerator, others_denominator = numerator - log_q_step_gradient * rho, denominator - rho * rho
+    # the largest ρ is 1, so both sums are >= 1 and, where fitted, the subtraction loses at most 7 of 16 digits
+    fitted = others_denominator >= 0.01 * rho * rho
+    b = th.where(fitted, others_numerator / th.where(fitted, others_denominator, th.ones_like(rho)), th.zeros_like(rho))
+    return b * rho
 
 
 # POIS: Policy Optimization via Importance Sampling (thesis §3.7.4; Metelli et al., NeurIPS 2018)

@@ -19,10 +19,12 @@ from sb3_po2pe.common.importance_sampling import (
     log_moment_weights,
     log_prefix_densities,
     per_decision_bound_from_terms,
+    per_decision_control_variate,
     per_decision_trajectory_terms,
 )
 from sb3_po2pe.common.memory import BatchMemory
 from sb3_po2pe.common.policies import GaussianPolicy
+from sb3_po2pe.common.validation import check_bool
 from sb3_po2pe.po2pe.offline_optimisation import RenyiBoundObjective, flat_gradient, objective_log_h
 
 
@@ -85,6 +87,9 @@ class PerDecisionBoundObjective:
     :param power: β of ``h = R^β``; 1 only
     :param shift_return: translate the rewards by their minimum over the memory's steps
     :param gamma: discount of the rewards, ``ρ_t = γ^t r_t``
+    :param control_variate: beyond the thesis: the gradient of :meth:`evaluate` subtracts the per-time-step control
+        variate of :func:`~sb3_po2pe.common.importance_sampling.per_decision_control_variate` from the moment estimate's
+        part (P.10; the bound itself is unchanged)
     """
 
     def __init__(
@@ -100,8 +105,11 @@ class PerDecisionBoundObjective:
         power: float = 1.0,
         shift_return: bool = False,
         gamma: float = 1.0,
+        control_variate: bool = False,
     ):
         check_per_decision_settings(alpha, power)
+        check_bool("control_variate", control_variate)
+        self.control_variate = bool(control_variate)
         self.delta, self.penalization, self.confidence = delta, penalization, confidence
         rewards = memory.concatenated_rewards()
         _, _, index, _ = memory.concatenated()
@@ -153,21 +161,21 @@ class PerDecisionBoundObjective:
         with th.set_grad_enabled(with_grad):
             mean_nu = t.mean_actions(vector)
             log_std_nu = t.policy.log_std
-            log_q_steps = self.blocks.pad(gaussian_log_prob(t.actions, mean_nu, log_std_nu))
+            log_q_flat = gaussian_log_prob(t.actions, mean_nu, log_std_nu)  # (T,): log q_ν(a_j|s_j)
+            log_q_steps = self.blocks.pad(log_q_flat)
             log_c4 = self.blocks.pad(
                 log_gaussian_penalty_integral(
                     t.mean_p[None], t.log_std_p, t.mean_k, t.log_std_k, mean_nu[None], log_std_nu, 2.0
                 )
             )  # (K, T) per block: c4 = ∫ p⁴ / (q_k q_ν²), Appendix A.4
-            pieces, log_q_whole = [], []
+            pieces, log_q_prefixes = [], []
             for b in range(len(self.blocks.blocks)):
-                log_q_prefix = log_prefix_densities(log_q_steps[b])
-                log_q_whole.append(log_q_prefix[:, -1])
+                log_q_prefixes.append(log_prefix_densities(log_q_steps[b]))
                 pieces.append(
                     per_decision_trajectory_terms(
                         self.log_rewards[b],
                         self.log_reward_bounds[b],
-                        self.log_p_prefix[b] - log_q_prefix,
+                        self.log_p_prefix[b] - log_q_prefixes[b],
                         self.log_u[b],
                         log_c4[b],
                         self.log_c2[b],
@@ -182,10 +190,27 @@ class PerDecisionBoundObjective:
             )
             bound = per_decision_bound_from_terms(
                 terms,
-                log_moment_weights(t.log_p, join(log_q_whole), t.log_phi, 2.0),
+                log_moment_weights(t.log_p, join([prefix[:, -1] for prefix in log_q_prefixes]), t.log_phi, 2.0),
                 self.delta,
                 self.penalization,
                 self.confidence,
             )
-        grad = flat_gradient(bound.log_bound, t.params) if with_grad else None
+            output = self._search_output(bound, log_q_flat, log_q_prefixes) if with_grad else None
+        grad = flat_gradient(output, t.params) if output is not None else None
         return BoundTerms(*(term.detach() for term in bound)), grad
+
+    def _search_output(self, bound: BoundTerms, log_q_flat: th.Tensor, log_q_prefixes: list[th.Tensor]) -> th.Tensor:
+        """
+        The scalar whose gradient is the search gradient: ``log L``, minus ``Σ κ log q_ν(a_j|s_j)`` over the stored steps
+        (κ held constant, :func:`~sb3_po2pe.common.importance_sampling.per_decision_control_variate`) with
+        ``control_variate``.
+        """
+        if not self.control_variate:
+            return bound.log_bound
+        (g,) = th.autograd.grad(bound.log_bound, log_q_flat, retain_graph=True)
+        with th.no_grad():
+            # log ρ = log q_ν(τ_{0:j}) - log Φ(τ_{0:j}), with log Φ = log p - log u over prefixes
+            prefixes = zip(self.log_u, log_q_prefixes, self.log_p_prefix, strict=True)
+            log_rho = self.blocks.unpad([log_u + log_q - log_p for log_u, log_q, log_p in prefixes])
+            kappa = per_decision_control_variate(g, log_rho, self.blocks.positions, self.blocks.horizon)
+        return bound.log_bound - (kappa * log_q_flat).sum()

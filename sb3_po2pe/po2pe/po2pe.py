@@ -99,7 +99,11 @@ class PO2PE(EpisodicAlgorithm):
         b; b is fitted by least squares on the same trajectories, which shrinks the direction by O(1/N) along itself,
         :func:`~sb3_po2pe.common.importance_sampling.moment_control_variate`). For the first step from the target with
         C = 1 it is REINFORCE's mean baseline on the trajectories' weights ``h(R_j)^α``. The bound is unchanged, but the
-        direction need not lower it, so only with ``step_rule="divergence"``; not with ``estimator="pdis"``. False
+        direction need not lower it, so only with ``step_rule="divergence"``. With ``estimator="pdis"``, the per-decision
+        analogue: a baseline per time step, ``b_j Σ_τ ρ_{τ,j} ∇ log q_ν(a_j|s_j)`` with ``ρ`` the prefixes' ``q_ν / Φ``
+        and ``b_j`` fitted on the other trajectories (leave one out;
+        :func:`~sb3_po2pe.common.importance_sampling.per_decision_control_variate`, P.10 of ``docs/pdis.md``); for the
+        first step with C = 1, G(PO)MDP on the squared reward-to-go with a per-time-step mean baseline. False
         (default): the gradient of the bound, as the thesis
     :param confidence: ``"cantelli"`` (default): constant ``(1 - δ)/δ`` as in the original code (the
         thesis's tables were tuned with it); ``"bernstein"``: ``2 log(1/δ)`` as Theorem 4.4.1 writes it
@@ -365,7 +369,9 @@ class PO2PE(EpisodicAlgorithm):
             shift_return=self.shift_return,
         )
         if self.estimator == "pdis":
-            return PerDecisionBoundObjective(policy, memory, target, target_log_std, gamma=self.gamma, **options)
+            return PerDecisionBoundObjective(
+                policy, memory, target, target_log_std, gamma=self.gamma, control_variate=self.control_variate, **options
+            )
         return bound_objective(policy, memory, target, target_log_std, control_variate=self.control_variate, **options)
 
     def _optimise(self) -> None:
@@ -509,8 +515,6 @@ def check_hyperparameters(**values: Any) -> None:
             raise ValueError(
                 f"direction: {values['direction']!r} is not available with estimator='pdis'; use direction='gradient'"
             )
-        if values.get("control_variate"):
-            raise ValueError("control_variate: True is not available with estimator='pdis'; use control_variate=False")
 
 
 __all__ = ["ESTIMATORS", "PO2PE", "check_hyperparameters"]
