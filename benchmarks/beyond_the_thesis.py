@@ -119,6 +119,11 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
         "the task's entry of po2pe_fast.yml with per-decision importance sampling on r - min r (for negative rewards)",
         ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, shift_return=True)),
     ),
+    "fast_no_pdis_cv": (
+        "the task's entry of po2pe_fast.yml with the trajectory-wise estimator, h = (R - min R)^2 and no control variate "
+        "(the Swimmer's entry until 2026-12-18)",
+        ("po2pe_fast.yml", dict(estimator="is", power=2.0, control_variate=False)),
+    ),
     "fast_pdis_cv": (
         "the task's entry of po2pe_fast.yml with per-decision importance sampling on r - min r and its per-time-step "
         "control variate (a baseline per time step, leave one out)",
@@ -130,6 +135,18 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
             ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=True, shift_return=True, n_episodes=n)),
         )
         for n in (10, 5)
+    },
+    **{
+        f"fast_pdis_cv_threshold{threshold}": (
+            f"as fast_pdis_cv with max_log_divergence = {threshold} (the step's length)",
+            (
+                "po2pe_fast.yml",
+                dict(
+                    estimator="pdis", power=1.0, control_variate=True, shift_return=True, max_log_divergence=float(threshold)
+                ),
+            ),
+        )
+        for threshold in (150, 600)
     },
     "fast_is_power2": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5, the trajectory-wise estimator and h = R^2 (the double "
@@ -301,7 +318,7 @@ def settings(task: str, variant: str) -> dict[str, Any]:
 def check_settings(task: str, variant: str) -> dict[str, Any]:
     """
     :func:`settings`, checked by PO2PE's own validation with the class's defaults filled in, so that a variant the
-    class refuses on ``task`` (e.g. the control variate over an entry with ``estimator="pdis"``) fails before any run.
+    class refuses on ``task`` (e.g. the scaled step over an entry with ``estimator="pdis"``) fails before any run.
 
     :raises ValueError: naming the variant, the task and the refused parameter
     """

@@ -31,7 +31,11 @@ def test_a_zoo_file_variant_with_keywords_is_that_files_entry_with_them() -> Non
         assert beyond_the_thesis.settings(task, "fast_cv") == {**fast, "control_variate": True}
     # the Cartpole's entry has the control variate; its screens from before are the variants without it
     assert beyond_the_thesis.settings("RllabCartPole-v0", "fast")["control_variate"] is True
-    assert "control_variate" not in beyond_the_thesis.settings("RllabSwimmer-v5", "fast")
+    # the Swimmer's is PDIS with its per-step control variate; its entry from before is fast_no_pdis_cv
+    assert beyond_the_thesis.settings("RllabSwimmer-v5", "fast")["estimator"] == "pdis"
+    assert beyond_the_thesis.settings("RllabSwimmer-v5", "fast")["control_variate"] is True
+    before = beyond_the_thesis.settings("RllabSwimmer-v5", "fast_no_pdis_cv")
+    assert (before["estimator"], before["power"], before["control_variate"]) == ("is", 2.0, False)
 
 
 def test_native_runs_keep_the_batches_episodes_at_the_steps_consumed(tmp_path) -> None:
@@ -71,8 +75,9 @@ def test_the_fast_variants_pass_po2pes_checks_on_every_task_but_the_refused_pair
                 beyond_the_thesis.check_settings(task, variant)
             except ValueError as error:
                 refused[(task, variant)] = str(error)
-    # the double pendulum's entry is PDIS, which does not take the scaled step (it takes the control variate, per step)
-    assert set(refused) == {("RllabInvertedDoublePendulum-v5", "fast_scaled")}
+    # the double pendulum's and the Swimmer's entries are PDIS, which does not take the scaled step (it takes the
+    # control variate, per step)
+    assert set(refused) == {("RllabInvertedDoublePendulum-v5", "fast_scaled"), ("RllabSwimmer-v5", "fast_scaled")}
     assert "variant 'fast_scaled'" in refused[("RllabInvertedDoublePendulum-v5", "fast_scaled")]
     assert "direction" in refused[("RllabInvertedDoublePendulum-v5", "fast_scaled")]
     assert beyond_the_thesis.check_settings("RllabCartPole-v0", "fast_pdis")["control_variate"] is False

@@ -3,8 +3,9 @@ The per-time-step control variate of PDIS-PO²PE's search gradient (``estimator=
 the thesis; P.10 of docs/pdis.md): its coefficients against a brute-force leave-one-out fit; at the target with one
 batch, the direction is G(PO)MDP on the squared reward-to-go with a per-time-step baseline, computed here independently
 per step; over many batches its mean is the plain gradient's (a Monte Carlo average, no slack for bias: the fit leaves
-each trajectory out), with less spread; with a mixture of batches (ν away from Φ) the ρ-weighted score it subtracts,
-for a fixed b, averages to zero; and PO2PE learns with it, and not with its sign flipped.
+each trajectory out), with less spread; with a mixture of batches (ν away from Φ) the prefix ratios it fits on against
+scipy's densities, and the ρ-weighted score it subtracts, for a fixed b, averages to zero; and PO2PE uses it at every
+update and learns with it (the learning check fails with the direction's sign flipped).
 """
 
 import math
@@ -14,6 +15,7 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from scipy import stats
 
 from sb3_po2pe import PO2PE
 from sb3_po2pe.common.importance_sampling import per_decision_control_variate
@@ -80,14 +82,56 @@ def test_coefficients_are_the_leave_one_out_fit_per_time_step():
     rho, g_, pos = np.exp(log_rho.numpy() - 60.0), g.numpy(), positions.numpy()
     for i in range(len(pos)):
         others = (pos == pos[i]) & (np.arange(len(pos)) != i)
-        dominated = (rho[others] ** 2).sum() < 0.01 * rho[i] ** 2  # the fit would be extrapolated: no baseline
-        b = 0.0 if dominated else (g_[others] * rho[others]).sum() / (rho[others] ** 2).sum()
+        b = (g_[others] * rho[others]).sum() / (rho[others] ** 2).sum() if others.any() else 0.0
         assert got[i] == pytest.approx(b * rho[i], rel=1e-9, abs=1e-300), i
-    assert got[3] == 0.0 and (got != 0.0).sum() > 0.7 * len(got)  # the dominating ρ go without a baseline, not the rest
+    assert np.all(got != 0.0)  # every step here is reached by two trajectories or more
+    # the dominating ρ's coefficient, fitted on ρ 1e-26 of its own, kept its digits (g here is random, not roughly
+    # proportional to ρ as in the objective, so it is large)
+    assert abs(got[3]) > 1e6 * np.abs(np.delete(got, 3)).max()
     # with ρ = 1, the mean of the others' g; no other trajectory at a step: no baseline
     g, positions = th.tensor([2.0, 3.0, 5.0, 7.0], dtype=th.float64), th.tensor([0, 1, 0, 0])
     lone = per_decision_control_variate(g, th.zeros(4, dtype=th.float64), positions, 2)
     assert lone.tolist() == [6.0, 0.0, 4.5, 3.5]
+
+
+def test_with_a_mixture_the_objective_fits_on_the_prefix_ratios_and_subtracts_their_scores(monkeypatch):
+    """
+    Two batches, ν away from both (ρ ≠ 1): the ρ the objective passes are ``q_ν(τ_{0:j}) / Φ(τ_{0:j})`` computed here
+    from scipy's densities, and the controlled gradient is the plain one minus ``Σ κ ∇ log q_ν(a_j|s_j)``, the scores
+    computed here per step.
+    """
+    seen = {}
+
+    def spy(g, log_rho, positions, horizon):
+        seen.update(g=g.clone(), log_rho=log_rho.clone(), positions=positions.clone())
+        seen["kappa"] = per_decision_control_variate(g, log_rho, positions, horizon)
+        return seen["kappa"]
+
+    monkeypatch.setattr(per_decision_objective, "per_decision_control_variate", spy)
+    rng = np.random.default_rng(4)
+    old, new = np.zeros(OBS_DIM), np.full(OBS_DIM, 0.2)
+    nu = new + 0.3 * BEST
+    batches = (sample_batch(rng, old, n=5), sample_batch(rng, new, n=5))
+    memory = memory_of(*batches)
+    plain, controlled = gradients(memory, new, nu)
+    obs = np.concatenate([b.observations for b in batches]).astype(np.float64)
+    actions = np.concatenate([b.actions[:, 0] for b in batches])
+    index = np.concatenate([batches[0].episode_index, batches[1].episode_index + batches[0].n_episodes])
+
+    def prefix_log_density(weight: np.ndarray) -> np.ndarray:
+        per_step = stats.norm.logpdf(actions, obs @ weight, SIGMA)
+        return np.concatenate([np.cumsum(per_step[index == j]) for j in range(index.max() + 1)])
+
+    order = np.concatenate([np.flatnonzero(index == j) for j in range(index.max() + 1)])
+    log_phi = np.logaddexp(prefix_log_density(old), prefix_log_density(new)) - math.log(2.0)
+    expected_log_rho = np.empty(len(obs))
+    expected_log_rho[order] = prefix_log_density(nu) - log_phi
+    assert seen["log_rho"].numpy() == pytest.approx(expected_log_rho, rel=1e-10, abs=1e-10)
+    assert np.ptp(expected_log_rho) > 1.0  # ρ is not constant
+    score = (actions - obs @ nu)[:, None] * obs / SIGMA**2  # ∇_ν log N(a; ν·s, σ²) per stored step
+    subtracted = (seen["kappa"].numpy()[:, None] * score).sum(axis=0)
+    assert controlled == pytest.approx(plain - subtracted, rel=1e-9, abs=1e-12)
+    assert np.linalg.norm(subtracted) > 0.05 * np.linalg.norm(plain)
 
 
 def test_at_the_target_the_direction_has_a_per_time_step_baseline_on_the_squared_reward_to_go():
@@ -171,8 +215,12 @@ def test_po2pe_with_pdis_and_the_control_variate_learns_and_keeps_it_when_saved(
         model.learn(steps)
         return [info["r"] for info in model.ep_info_buffer], model
 
+    calls = []
+    fit = per_decision_objective.per_decision_control_variate
+    monkeypatch.setattr(per_decision_objective, "per_decision_control_variate", lambda *a: calls.append(1) or fit(*a))
     returns, model = learn(15_000)
     assert np.mean(returns[-10:]) > 60, returns[-10:]
+    assert len(calls) >= 10  # the model's objective used it at every update
     model.save(tmp_path / "model")
     loaded = PO2PE.load(tmp_path / "model")
     assert loaded.control_variate is True and loaded.estimator == "pdis"

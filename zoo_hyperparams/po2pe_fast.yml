@@ -68,6 +68,10 @@ RllabMountainCar-v0:
 # and n = 10, C = 2 (51) were worse on seed 0. The control variate (control_variate: true) with n = 10 gave 85.0
 # [82.5, 87.3] against this entry's 75.7 on the native env (6 seeds), but on one env (seeds 0, 3, 11) 63.1 against
 # 83.2 (seed 3 stalled); with n = 20 it did not help on one env either: not adopted.
+# 2026-12-18: per-decision importance sampling (estimator: pdis, h = R: power 1) on r - min r with its baseline per
+# time step (control_variate: true; docs/pdis.md, P.10). One env, 1M steps, the peers' seeds 0, 3, 11, 16, 19: 91.0
+# [90.7, 91.2], 90 on every seed (after 564k [511k, 618k] steps), against 76.5 [61.7, 85.9] for the entry before
+# (the trajectory-wise estimator with h = (R - min R)^2, variant fast_no_pdis_cv) in the peers study.
 RllabSwimmer-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
@@ -81,10 +85,12 @@ RllabSwimmer-v5:
   penalization: true
   shift_return: true
   step_size: 1.0
-  power: 2.0
+  power: 1.0
   alpha: 2.0
   gamma: 1.0
   max_log_divergence: 300.0
+  estimator: "pdis"
+  control_variate: true
 
 # Table B.2 (double pendulum) with per-decision importance sampling (estimator: pdis, thesis §5.4; it needs h = R,
 # power 1), n = 3 episodes a batch and a memory of C = 8 batches (2026-12-18). One env, 1M steps: 3741 [3496, 3945]

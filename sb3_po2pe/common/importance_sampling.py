@@ -902,15 +902,16 @@ def per_decision_control_variate(
       q_ν(a_j|s_j)] = 0`` for every j (n trajectories from each component; whether a trajectory reaches step j is
       decided before ``a_j``): for coefficients that do not depend on τ's own steps, the subtracted score has zero mean.
     - ``b_j^{(-τ)} = Σ_{τ'≠τ} g_{τ',j} ρ_{τ',j} / Σ_{τ'≠τ} ρ_{τ',j}²``: the least-squares fit of g on ρ at step j over
-      the *other* trajectories that reach it (leave one out, so that no trajectory's own noise enters its baseline). It
-      is 0 (no baseline) where no other trajectory reaches j, and where τ's ρ dominates step j, ``Σ_{τ'≠τ} ρ_{τ',j}² <
-      ρ_{τ,j}² / 100``: the fit would be extrapolated from much smaller ρ. Only the largest ρ of a step can be in that
-      case, never with one batch at the target (all ρ = 1).
+      the *other* trajectories that reach it (leave one out: for a fixed ν, ``L g_{τ',j}`` is a function of τ' alone, so
+      no trajectory's own steps enter its coefficient; the factor 1/L of ``∂ log L`` is common to the whole direction,
+      which the search normalises). 0 where no other trajectory reaches j.
     - With one batch at the target (C = 1, the first step: ρ = 1), by (P.6) ``g_{τ,j} ∝ -G_{τ,j}²``, the squared reward-to-go,
       and the direction becomes ``Σ_τ Σ_j ∇ log q_ν(a_j|s_j) (G_{τ,j}² - mean_{τ'≠τ} G_{τ',j}²)``: G(PO)MDP with a baseline
       per time step.
 
-    κ does not change when the ρ at one step are scaled together, so they are computed relative to the largest.
+    κ does not change when the ρ at one step are scaled together, so they are computed relative to the largest (1); the
+    others' sums of that largest one are summed without it, not subtracted, so a ρ far above the rest loses no digits
+    (the rest underflowing to 0 counts as no other trajectory).
 
     :param log_q_step_gradient: shape ``(T,)``, ``g`` at every stored step
     :param log_rho: shape ``(T,)``, ``log q_ν(τ_{0:j}) - log Φ(τ_{0:j})`` at every stored step
@@ -920,13 +921,23 @@ def per_decision_control_variate(
     """
     # a trajectory has one step at each position: its own step out of position j's sums leaves the trajectory out
     largest = log_rho.new_full((horizon,), -math.inf).scatter_reduce(0, positions, log_rho, "amax")
-    rho = th.exp(log_rho - largest[positions])
-    numerator = log_rho.new_zeros(horizon).scatter_add(0, positions, log_q_step_gradient * rho)[positions]
-    denominator = log_rho.new_zeros(horizon).scatter_add(0, positions, rho * rho)[positions]
-    others_numerator, others_denominator = numerator - log_q_step_gradient * rho, denominator - rho * rho
-    # the largest ρ is 1, so both sums are >= 1 and, where fitted, the subtraction loses at most 7 of 16 digits
-    fitted = others_denominator >= 0.01 * rho * rho
-    b = th.where(fitted, others_numerator / th.where(fitted, others_denominator, th.ones_like(rho)), th.zeros_like(rho))
+    rho = th.exp(log_rho - largest[positions])  # in (0, 1], exactly 1 at each step's largest
+    index = th.arange(len(rho))
+    top = th.full((horizon,), len(rho)).scatter_reduce(0, positions, th.where(rho == 1.0, index, len(rho)), "amin")
+    is_top = index == top[positions]  # one step per position with ρ = 1
+
+    def per_position(values: th.Tensor) -> th.Tensor:
+        return rho.new_zeros(horizon).scatter_add(0, positions, values)[positions]
+
+    g_rho, rho_squared = log_q_step_gradient * rho, rho * rho
+    rest_numerator = per_position(th.where(is_top, 0.0, g_rho))  # the sums without the step's largest ρ
+    rest_denominator = per_position(th.where(is_top, 0.0, rho_squared))
+    top_g = per_position(th.where(is_top, log_q_step_gradient, 0.0))  # g of the largest (its ρ is 1)
+    # the largest: the rest; any other: the rest without itself (the rest holds it, the result is >= 1), with the largest
+    others_numerator = th.where(is_top, rest_numerator, rest_numerator - g_rho + top_g)
+    others_denominator = th.where(is_top, rest_denominator, rest_denominator - rho_squared + 1.0)
+    fitted = others_denominator > 0.0
+    b = th.where(fitted, others_numerator / th.where(fitted, others_denominator, 1.0), 0.0)
     return b * rho
 
 

@@ -100,8 +100,8 @@ class PO2PE(EpisodicAlgorithm):
         :func:`~sb3_po2pe.common.importance_sampling.moment_control_variate`). For the first step from the target with
         C = 1 it is REINFORCE's mean baseline on the trajectories' weights ``h(R_j)^α``. The bound is unchanged, but the
         direction need not lower it, so only with ``step_rule="divergence"``. With ``estimator="pdis"``, the per-decision
-        analogue: a baseline per time step, ``b_j Σ_τ ρ_{τ,j} ∇ log q_ν(a_j|s_j)`` with ``ρ`` the prefixes' ``q_ν / Φ``
-        and ``b_j`` fitted on the other trajectories (leave one out;
+        analogue: a baseline per time step, ``Σ_τ b_j^{(-τ)} ρ_{τ,j} ∇ log q_ν(a_j|s_j)`` with ``ρ`` the prefixes' ``q_ν / Φ``
+        and ``b_j^{(-τ)}`` fitted on the other trajectories (leave one out;
         :func:`~sb3_po2pe.common.importance_sampling.per_decision_control_variate`, P.10 of ``docs/pdis.md``); for the
         first step with C = 1, G(PO)MDP on the squared reward-to-go with a per-time-step mean baseline. False
         (default): the gradient of the bound, as the thesis
