@@ -11,7 +11,9 @@ RllabSwimmer-v5:
   penalization: true
   shift_return: true
   step_size: 1.0
-  power: 2.0
+  power: 1.0
   alpha: 2.0
   gamma: 1.0
   max_log_divergence: 300.0
+  estimator: pdis
+  control_variate: true
