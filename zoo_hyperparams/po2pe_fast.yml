@@ -70,7 +70,7 @@ RllabMountainCar-v0:
 # 83.2 (seed 3 stalled); with n = 20 it did not help on one env either: not adopted.
 # 2026-12-18: per-decision importance sampling (estimator: pdis, h = R: power 1) on r - min r with its baseline per
 # time step (control_variate: true; docs/pdis.md, P.10). One env, 1M steps, the peers' seeds 0, 3, 11, 16, 19: 91.0
-# [90.7, 91.2], 90 on every seed (after 564k [511k, 618k] steps), against 76.5 [61.7, 85.9] for the entry before
+# [90.7, 91.2], 90 on every seed (after 564k [511k, 618k] steps on average), against 76.5 [61.7, 85.9] for the entry before
 # (the trajectory-wise estimator with h = (R - min R)^2, variant fast_no_pdis_cv) in the peers study; on seeds 1, 2,
 # 4, 5, 6 chosen before the runs 90.6 [90.1, 91.1] against 62.2 [31.6, 81.3] (+28.5 [9.2, 59.2] seed by seed). n = 10
 # and n = 5 reach 90 sooner (460k, 400k on the peers' seeds) and end a little lower (90.8, 90.5; their seeds 3 and 0
