@@ -146,7 +146,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
                 ),
             ),
         )
-        for threshold in (150, 600)
+        for threshold in (600,)
     },
     "fast_is_power2": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5, the trajectory-wise estimator and h = R^2 (the double "
