@@ -54,6 +54,9 @@ _N20_T300_POWER2: dict[str, Any] = dict(n_episodes=20, max_log_divergence=300.0,
 
 #: name -> (what it changes, keyword arguments over the task's po2pe.yml entry, a zoo file name, or a zoo file name
 #: with keyword arguments over its entry)
+#: PDIS on r - min r with its per-time-step control variate (docs/pdis.md, P.10): the Swimmer's entry since 2026-12-18
+_PDIS_CV: dict[str, Any] = dict(estimator="pdis", power=1.0, control_variate=True, shift_return=True)
+
 VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]]] = {
     "reference": ("the thesis's settings (po2pe.yml)", {}),
     "n20": ("n = 20 episodes a batch", dict(n_episodes=20)),
@@ -127,27 +130,19 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     "fast_pdis_cv": (
         "the task's entry of po2pe_fast.yml with per-decision importance sampling on r - min r and its per-time-step "
         "control variate (a baseline per time step, leave one out)",
-        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=True, shift_return=True)),
+        ("po2pe_fast.yml", _PDIS_CV),
     ),
     **{
         f"fast_pdis_cv_n{n}": (
             f"as fast_pdis_cv with n = {n} episodes a batch (more, smaller updates)",
-            ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=True, shift_return=True, n_episodes=n)),
+            ("po2pe_fast.yml", {**_PDIS_CV, "n_episodes": n}),
         )
         for n in (10, 5)
     },
-    **{
-        f"fast_pdis_cv_threshold{threshold}": (
-            f"as fast_pdis_cv with max_log_divergence = {threshold} (the step's length)",
-            (
-                "po2pe_fast.yml",
-                dict(
-                    estimator="pdis", power=1.0, control_variate=True, shift_return=True, max_log_divergence=float(threshold)
-                ),
-            ),
-        )
-        for threshold in (600,)
-    },
+    "fast_pdis_cv_threshold600": (
+        "as fast_pdis_cv with max_log_divergence = 600 (the step's length)",
+        ("po2pe_fast.yml", {**_PDIS_CV, "max_log_divergence": 600.0}),
+    ),
     "fast_is_power2": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5, the trajectory-wise estimator and h = R^2 (the double "
         "pendulum's entry until 2026-12-18)",
