@@ -139,9 +139,59 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
         )
         for n in (10, 5)
     },
-    "fast_pdis_cv_threshold600": (
-        "as fast_pdis_cv with max_log_divergence = 600 (the step's length)",
-        ("po2pe_fast.yml", {**_PDIS_CV, "max_log_divergence": 600.0}),
+    **{
+        f"fast_pdis_cv_threshold{threshold}": (
+            f"as fast_pdis_cv with max_log_divergence = {threshold} (the step's length)",
+            ("po2pe_fast.yml", {**_PDIS_CV, "max_log_divergence": float(threshold)}),
+        )
+        for threshold in (600, 150)
+    },
+    **{
+        f"fast_pdis_cv_threshold{start}to{final}": (
+            f"as fast_pdis_cv with max_log_divergence moving linearly from {start} at the start to {final} at the end of "
+            "learn() (max_log_divergence_final: long steps early, short ones near the end)",
+            ("po2pe_fast.yml", {**_PDIS_CV, "max_log_divergence": float(start), "max_log_divergence_final": float(final)}),
+        )
+        for start, final in ((600, 60), (300, 30))
+    },
+    **{
+        f"fast_final{final}": (
+            f"the task's entry of po2pe_fast.yml with max_log_divergence moving linearly from the entry's value at the start "
+            f"to {final} at the end of learn() (max_log_divergence_final)",
+            ("po2pe_fast.yml", {"max_log_divergence_final": float(final)}),
+        )
+        for final in (20, 40)
+    },
+    "fast_return": (
+        "the task's entry of po2pe_fast.yml with its per-time-step control variate and every step's credit divided by "
+        "its scale of the reward-to-go (per_step_credit='return': all time steps weigh alike; needs PDIS)",
+        ("po2pe_fast.yml", dict(control_variate=True, per_step_credit="return")),
+    ),
+    "fast_pdis_cv_return": (
+        "as fast_pdis_cv (PDIS on r - min r with the per-time-step control variate), every step's credit divided by its "
+        "scale of the reward-to-go (per_step_credit='return')",
+        ("po2pe_fast.yml", {**_PDIS_CV, "per_step_credit": "return"}),
+    ),
+    **{
+        f"fast_pg{'' if discount == 1.0 else f'_discount{discount}'}": (
+            "the task's entry of po2pe_fast.yml with PDIS's direction replaced by the per-decision policy gradient of the "
+            f"return (per_step_credit='policy_gradient', credit_discount={discount}), a per-time-step baseline; the bound "
+            "sets only the step's length",
+            ("po2pe_fast.yml", dict(control_variate=True, per_step_credit="policy_gradient", credit_discount=discount)),
+        )
+        for discount in (1.0, 0.99, 0.995)
+    },
+    "fast_pg_discount0.99_natural": (
+        "as fast_pg_discount0.99 with the natural gradient (direction='natural': the policy's Fisher information over the "
+        "memory's states, TRPO's metric)",
+        (
+            "po2pe_fast.yml",
+            dict(control_variate=True, per_step_credit="policy_gradient", credit_discount=0.99, direction="natural"),
+        ),
+    ),
+    "fast_natural": (
+        "the task's entry of po2pe_fast.yml with the natural gradient (direction='natural')",
+        ("po2pe_fast.yml", dict(direction="natural")),
     ),
     "fast_is_power2": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5, the trajectory-wise estimator and h = R^2 (the double "

@@ -1,6 +1,7 @@
 """The step rules beyond the thesis: bisection to the threshold, the trust-region rule, the natural gradient (against
 the Hessian of the KL divergence, computed by autograd), the per-step threshold; and their checks."""
 
+import io
 import os
 
 import gymnasium as gym
@@ -258,6 +259,53 @@ def test_per_step_threshold_scales_with_the_longest_episode(monkeypatch):
     assert len(thresholds) >= 2 and thresholds == [0.25 * n for n in longest]
 
 
+def test_the_threshold_schedule_is_linear_in_the_progress(monkeypatch):
+    """
+    With max_log_divergence_final, every update's threshold is final + (start - final) * (1 - steps / total), the
+    steps counted when the update starts (as SB3's linear schedules; never below final); it is what the step rule
+    gets, and it survives save/load.
+    """
+    thresholds, progress = [], []
+    original = po2pe_module.optimise_offline
+
+    def recording(objective, start, **kwargs):
+        thresholds.append(kwargs["max_log_divergence"])
+        progress.append(model.num_timesteps)
+        return original(objective, start, **kwargs)
+
+    monkeypatch.setattr(po2pe_module, "optimise_offline", recording)
+    total = 2_000
+    model = PO2PE(
+        "LinearPolicy",
+        gym.make("RllabCartPole-v0"),
+        n_episodes=3,
+        max_log_divergence=60.0,
+        max_log_divergence_final=20.0,
+        seed=0,
+    )
+    model.learn(total_timesteps=total)
+    expected = [20.0 + 40.0 * max(1.0 - steps / total, 0.0) for steps in progress]  # the last batch may end past total
+    assert len(thresholds) >= 5 and np.allclose(thresholds, expected, rtol=1e-12, atol=0.0)
+    assert thresholds[0] > thresholds[-1] and thresholds[-1] >= 20.0  # decreasing, never below the final value
+    buffer = io.BytesIO()
+    model.save(buffer)
+    buffer.seek(0)
+    assert PO2PE.load(buffer).max_log_divergence_final == 20.0
+
+
+def test_without_a_final_value_the_threshold_is_constant(monkeypatch):
+    thresholds = []
+    original = po2pe_module.optimise_offline
+
+    def recording(objective, start, **kwargs):
+        thresholds.append(kwargs["max_log_divergence"])
+        return original(objective, start, **kwargs)
+
+    monkeypatch.setattr(po2pe_module, "optimise_offline", recording)
+    PO2PE("LinearPolicy", gym.make("RllabCartPole-v0"), n_episodes=3, max_log_divergence=60.0, seed=0).learn(1_000)
+    assert len(thresholds) >= 2 and set(thresholds) == {60.0}
+
+
 def fast_settings(task: str) -> dict:
     """PO2PE keyword arguments of ``task``'s entry in zoo_hyperparams/po2pe_fast.yml."""
     with open(os.path.join(os.path.dirname(__file__), os.pardir, "zoo_hyperparams", "po2pe_fast.yml")) as file:
@@ -289,9 +337,13 @@ def test_the_fast_cartpole_configuration_learns():
         (dict(step_rule="bound", step_search="bisection"), "step_search"),
         (dict(step_rule="steepest"), "step_rule"),
         (dict(step_rule="bound", max_log_divergence_per_step=0.2), "max_log_divergence_per_step"),
-        (dict(estimator="pdis", direction="natural"), "direction"),
         (dict(estimator="pdis", direction="scaled"), "direction"),
         (dict(max_start_log_divergence=0.0), "max_start_log_divergence"),
+        (dict(max_log_divergence_final=0.0), "max_log_divergence_final"),
+        (dict(max_log_divergence_final=float("nan")), "max_log_divergence_final"),
+        (dict(max_log_divergence_final=10.0, max_log_divergence=float("inf")), "max_log_divergence_final"),
+        (dict(max_log_divergence_final=10.0, max_log_divergence_per_step=0.2), "max_log_divergence_final"),
+        (dict(max_log_divergence_final=10.0, step_rule="bound"), "max_log_divergence_final"),
         (dict(max_start_log_divergence=float("inf")), "max_start_log_divergence"),
         (dict(max_start_log_divergence="44"), "max_start_log_divergence"),
     ],

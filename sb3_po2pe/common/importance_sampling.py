@@ -888,6 +888,18 @@ def per_decision_bound(
     return per_decision_bound_from_terms(terms, log_trajectory_weights, delta, penalization, confidence)
 
 
+def _relative_prefix_ratios(log_rho: th.Tensor, positions: th.Tensor, horizon: int) -> tuple[th.Tensor, th.Tensor]:
+    """
+    The prefix ratios ρ of every stored step relative to the largest at its time step (in (0, 1], exactly 1 there),
+    and which step is that largest (one per position, the first in stored order on ties).
+    """
+    largest = log_rho.new_full((horizon,), -math.inf).scatter_reduce(0, positions, log_rho, "amax")
+    rho = th.exp(log_rho - largest[positions])
+    index = th.arange(len(rho))
+    top = th.full((horizon,), len(rho)).scatter_reduce(0, positions, th.where(rho == 1.0, index, len(rho)), "amin")
+    return rho, index == top[positions]
+
+
 def per_decision_control_variate(
     log_q_step_gradient: th.Tensor, log_rho: th.Tensor, positions: th.Tensor, horizon: int
 ) -> th.Tensor:
@@ -911,7 +923,8 @@ def per_decision_control_variate(
 
     κ does not change when the ρ at one step are scaled together, so they are computed relative to the largest (1); the
     others' sums of that largest one are summed without it, not subtracted, so a ρ far above the rest loses no digits
-    (the rest underflowing to 0 counts as no other trajectory).
+    (the rest underflowing to 0 counts as no other trajectory). The others' ``Σ g ρ`` of any other step is the step's
+    sum minus its own ``g ρ``: where that term dominates, digits go, an error small against the step's own g.
 
     :param log_q_step_gradient: shape ``(T,)``, ``g`` at every stored step
     :param log_rho: shape ``(T,)``, ``log q_ν(τ_{0:j}) - log Φ(τ_{0:j})`` at every stored step
@@ -920,11 +933,7 @@ def per_decision_control_variate(
     :return: shape ``(T,)``, ``κ`` (to subtract as ``Σ κ log q_ν(a_j|s_j)``, κ held constant)
     """
     # a trajectory has one step at each position: its own step out of position j's sums leaves the trajectory out
-    largest = log_rho.new_full((horizon,), -math.inf).scatter_reduce(0, positions, log_rho, "amax")
-    rho = th.exp(log_rho - largest[positions])  # in (0, 1], exactly 1 at each step's largest
-    index = th.arange(len(rho))
-    top = th.full((horizon,), len(rho)).scatter_reduce(0, positions, th.where(rho == 1.0, index, len(rho)), "amin")
-    is_top = index == top[positions]  # one step per position with ρ = 1
+    rho, is_top = _relative_prefix_ratios(log_rho, positions, horizon)  # ρ = 1 at one step per position
 
     def per_position(values: th.Tensor) -> th.Tensor:
         return rho.new_zeros(horizon).scatter_add(0, positions, values)[positions]
@@ -939,6 +948,110 @@ def per_decision_control_variate(
     fitted = others_denominator > 0.0
     b = th.where(fitted, others_numerator / th.where(fitted, others_denominator, 1.0), 0.0)
     return b * rho
+
+
+#: How PDIS-PO²PE's search gradient credits each step's action: "moment", the gradient of the bound (the thesis);
+#: "return", every step's credit divided by its scale of the reward-to-go (:func:`per_decision_credit_scale`);
+#: "policy_gradient", the per-decision policy gradient of the return with a discounted reward-to-go
+#: (:func:`per_decision_reward_to_go`), the bound setting only the step's length.
+PER_STEP_CREDITS = ("moment", "return", "policy_gradient")
+
+
+def per_decision_reward_to_go(
+    log_rho: th.Tensor,
+    rewards: th.Tensor,
+    episode_index: th.Tensor,
+    positions: th.Tensor,
+    horizon: int,
+    discount: float = 1.0,
+) -> th.Tensor:
+    """
+    Beyond the thesis: the per-decision importance-sampling estimate of every step's discounted reward-to-go relative
+    to its prefix, times the prefix ratio (``per_step_credit="policy_gradient"``; P.12 of ``docs/pdis.md``),
+
+        ``Q_{τ,j} = Σ_{t>=j} discount^(t-j) ρ_{τ,t} r_t``,   ``ρ_{τ,t} = q_ν(τ_{0:t}) / Φ(τ_{0:t})``,
+
+    so that ``E[Σ_τ Σ_j Q_{τ,j} ∇ log q_ν(a_j|s_j)] = N E_ν[Σ_j ∇ log q_ν(a_j|s_j) Σ_{t>=j} discount^(t-j) r_t]``: the
+    policy gradient at ν, each action credited with the discounted rewards that follow it (with ``discount`` < 1 the
+    credit of the discounted-advantage estimators of TRPO and PPO, each step weighted alike, not by ``discount^j``).
+
+    Computed with the ρ relative to the largest over the memory (a factor common to every Q, which the search's
+    normalised step does not see; ρ far below it underflow to 0), by a backward recursion over the time steps.
+
+    :param log_rho: shape ``(T,)``, ``log q_ν(τ_{0:t}) - log Φ(τ_{0:t})`` at every stored step
+    :param rewards: shape ``(T,)``, the rewards ``r_t`` (as the objective uses them: translated with ``shift_return``)
+    :param episode_index: shape ``(T,)``, the trajectory (0 .. N-1) of every stored step
+    :param positions: shape ``(T,)``, the time step of every stored step (:func:`step_positions`)
+    :param horizon: the longest trajectory
+    :param discount: in (0, 1]
+    :return: shape ``(T,)``, ``Q`` divided by ``exp(max log ρ)``
+    """
+    n_trajectories = int(episode_index.max()) + 1 if len(episode_index) else 0
+    weighted = th.exp(log_rho - log_rho.max()) * rewards
+    values = pad_steps(weighted, episode_index, positions, n_trajectories, horizon, 0.0)  # 0 after each end
+    to_go = th.zeros_like(values)
+    running = values.new_zeros(n_trajectories)
+    for t in range(horizon - 1, -1, -1):
+        running = values[:, t] + discount * running
+        to_go[:, t] = running
+    return to_go[episode_index, positions]
+
+
+def per_decision_credit_scale(
+    log_q_step_gradient: th.Tensor, log_rho: th.Tensor, episode_index: th.Tensor, positions: th.Tensor, horizon: int
+) -> th.Tensor:
+    """
+    Beyond the thesis: per-step factors ``c_{τ,j}`` that weight PDIS-PO²PE's time steps alike in its search gradient
+    (``per_step_credit="return"``; P.11 of ``docs/pdis.md``).
+
+    - The moment part of the direction credits the action of step j with ``g_{τ,j}``; at the target with C = 1,
+      ``g ∝ -G_{τ,j}²`` (P.6), and after the baseline (P.10) ``G² - mean G² ≈ 2 Ḡ_j (G - Ḡ_j)``: a policy gradient of the
+      return at step j, weighted by the step's mean reward-to-go ``Ḡ_j``. The early steps, where most of the episode is
+      still to come, dominate; the last ones count for nearly nothing, while TRPO and PPO weight every step alike.
+    - ``c_{τ,j} = r^{(-τ)} / sqrt(m_j^{(-τ)})`` with ``m_j^{(-τ)} = Σ_{τ'≠τ} ρ_{τ',j} |g_{τ',j}| / Σ_{τ'≠τ} ρ_{τ',j}``,
+      the ρ-weighted mean of ``|g|`` at step j over the *other* trajectories that reach it (leave one out, as the
+      baseline), and ``r^{(-τ)}`` the mean of ``sqrt(m_j^{(-τ)})`` over the steps, weighted by how many other
+      trajectories reach each (it keeps the moment part's overall size near the confidence term's: the credit's total
+      changes by ``(mean sqrt m)² / mean m <= 1``, 0.75 when ``Ḡ_j`` falls linearly). No trajectory's own steps enter
+      its factors, so the baseline's subtracted term keeps its zero mean; the direction's mean is no longer the bound's
+      gradient (by design: the step still obeys the divergence rule).
+    - At the target with C = 1: ``c_j ∝ 1 / RMS_{τ'≠τ}(G_{τ',j})``, and the credit ``c_j (G² - mean G²)`` is about
+      ``2 (G - Ḡ_j)`` times a constant: G(PO)MDP on the return with a per-time-step baseline. With C > 1 the steps are
+      weighted alike only roughly: ``m_j`` then also carries the spread of the prefix ratios, which grows with j.
+    - 0 where no other trajectory reaches step j, or where their ``|g|`` is 0 there (no credit to give).
+
+    The sums run in log space over the trajectories laid out ``(N, H)``, the others' as exclusive prefix plus suffix
+    sums (nothing subtracted): no digits are lost when a trajectory's own ``ρ |g|`` dominates a step, and no ρ
+    underflows however far below the largest it lies.
+
+    :param log_q_step_gradient: shape ``(T,)``, ``g`` at every stored step
+    :param log_rho: shape ``(T,)``, ``log q_ν(τ_{0:j}) - log Φ(τ_{0:j})`` at every stored step
+    :param episode_index: shape ``(T,)``, the trajectory (0 .. N-1) of every stored step
+    :param positions: shape ``(T,)``, the time step j of every stored step (:func:`step_positions`)
+    :param horizon: the longest trajectory
+    :return: shape ``(T,)``, ``c`` (>= 0)
+    """
+    n_trajectories = int(episode_index.max()) + 1 if len(episode_index) else 0
+    log_magnitude = th.log(log_q_step_gradient.abs())  # -inf where g = 0
+
+    def others(per_step: th.Tensor) -> th.Tensor:
+        """``log Σ_{τ'≠τ} exp(x_{τ',j})`` for every (τ, j): exclusive prefix and suffix log-sums over the trajectories."""
+        dense = pad_steps(per_step, episode_index, positions, n_trajectories, horizon, -math.inf)  # (N, H)
+        empty = dense.new_full((1, horizon), -math.inf)
+        before = th.cat([empty, th.logcumsumexp(dense, dim=0)[:-1]])
+        after = th.cat([th.logcumsumexp(dense.flip(0), dim=0).flip(0)[1:], empty])
+        return th.logaddexp(before, after)
+
+    log_numerator, log_denominator = others(log_rho + log_magnitude), others(log_rho)
+    reached = pad_steps(th.ones_like(log_rho), episode_index, positions, n_trajectories, horizon, 0.0)
+    count = reached.sum(dim=0, keepdim=True) - reached  # how many other trajectories reach each step
+    fitted = (count > 0) & th.isfinite(log_numerator) & th.isfinite(log_denominator)
+    root = th.where(fitted, th.exp(0.5 * (log_numerator - log_denominator)), 0.0)
+    weight = th.where(fitted, count, 0.0)
+    total = weight.sum(dim=1, keepdim=True)
+    reference = th.where(total > 0, (weight * root).sum(dim=1, keepdim=True) / th.where(total > 0, total, 1.0), 0.0)
+    scale = th.where(fitted, reference / th.where(fitted, root, 1.0), 0.0)
+    return scale[episode_index, positions]
 
 
 # POIS: Policy Optimization via Importance Sampling (thesis §3.7.4; Metelli et al., NeurIPS 2018)

@@ -10,6 +10,7 @@ import numpy as np
 import torch as th
 
 from sb3_po2pe.common.importance_sampling import (
+    PER_STEP_CREDITS,
     BoundTerms,
     PerDecisionTerms,
     TrajectoryBlocks,
@@ -20,12 +21,19 @@ from sb3_po2pe.common.importance_sampling import (
     log_prefix_densities,
     per_decision_bound_from_terms,
     per_decision_control_variate,
+    per_decision_credit_scale,
+    per_decision_reward_to_go,
     per_decision_trajectory_terms,
 )
 from sb3_po2pe.common.memory import BatchMemory
 from sb3_po2pe.common.policies import GaussianPolicy
-from sb3_po2pe.common.validation import check_bool
-from sb3_po2pe.po2pe.offline_optimisation import RenyiBoundObjective, flat_gradient, objective_log_h
+from sb3_po2pe.common.validation import check_bool, check_choice
+from sb3_po2pe.po2pe.offline_optimisation import (
+    LinearRenyiBoundObjective,
+    RenyiBoundObjective,
+    flat_gradient,
+    objective_log_h,
+)
 
 
 def check_per_decision_settings(alpha: float, power: float) -> None:
@@ -90,6 +98,13 @@ class PerDecisionBoundObjective:
     :param control_variate: beyond the thesis: the gradient of :meth:`evaluate` subtracts the per-time-step control
         variate of :func:`~sb3_po2pe.common.importance_sampling.per_decision_control_variate` from the moment estimate's
         part (P.10; the bound itself is unchanged)
+    :param per_step_credit: beyond the thesis, with ``control_variate``: ``"moment"`` (default) credits each step's action
+        as the bound's gradient does; ``"return"`` divides every step's credit by that step's scale of the reward-to-go
+        (:func:`~sb3_po2pe.common.importance_sampling.per_decision_credit_scale`, P.11), so that all time steps weigh
+        alike; ``"policy_gradient"`` replaces the direction by the per-decision policy gradient of the return at ν, each
+        action credited with the (``credit_discount``-discounted) rewards that follow it, minus the per-time-step
+        baseline (P.12); the bound then only sets the step's length (through the divergence rule)
+    :param credit_discount: the discount of the reward-to-go with ``per_step_credit="policy_gradient"``, in (0, 1]
     """
 
     def __init__(
@@ -106,16 +121,33 @@ class PerDecisionBoundObjective:
         shift_return: bool = False,
         gamma: float = 1.0,
         control_variate: bool = False,
+        per_step_credit: str = "moment",
+        credit_discount: float = 1.0,
     ):
         check_per_decision_settings(alpha, power)
         check_bool("control_variate", control_variate)
+        check_choice("per_step_credit", per_step_credit, PER_STEP_CREDITS)
+        if per_step_credit != "moment" and not control_variate:
+            raise ValueError(
+                f"per_step_credit: {per_step_credit!r} needs control_variate=True (its factors are fitted beside the "
+                "baseline's); use control_variate=True or per_step_credit='moment'"
+            )
+        if not 0.0 < float(credit_discount) <= 1.0:
+            raise ValueError(f"credit_discount must lie in (0, 1], got {credit_discount!r}")
         self.control_variate = bool(control_variate)
+        self.per_step_credit, self.credit_discount = per_step_credit, float(credit_discount)
         self.delta, self.penalization, self.confidence = delta, penalization, confidence
         rewards = memory.concatenated_rewards()
         _, _, index, _ = memory.concatenated()
+        self._episode_index = th.as_tensor(index, dtype=th.long)
+        self._natural_setup = (policy, memory, target_parameters, target_log_std)
+        self._shift_return = bool(shift_return)
+        self._linear: LinearRenyiBoundObjective | None = None
         #: the trajectories in blocks of similar lengths: the padded size stays below twice the stored steps
         self.blocks = TrajectoryBlocks(th.as_tensor(index, dtype=th.long), int(index.max()) + 1)
         log_rewards = objective_log_rewards(rewards, self.blocks.positions.numpy(), gamma, shift_return)  # raises early
+        #: the rewards as the objective uses them, translated with shift_return (the policy-gradient credit's)
+        self._rewards = th.as_tensor(rewards - rewards.min() if shift_return else rewards, dtype=th.float64)
         self.trajectories = RenyiBoundObjective(
             policy, memory, target_parameters, target_log_std, alpha, delta, penalization, confidence, 1.0, shift_return
         )
@@ -141,6 +173,19 @@ class PerDecisionBoundObjective:
                     t.mean_p[None], t.log_std_p, t.mean_k, t.log_std_k, t.mean_p[None], t.log_std_p, alpha=1.0
                 )
             )
+
+    def natural_gradient(self, vector: th.Tensor, grad: th.Tensor) -> th.Tensor:
+        """
+        ``F^-1 grad`` (``direction="natural"``, beyond the thesis): the policy's Fisher information averaged over the
+        memory's states, as :meth:`LinearRenyiBoundObjective.natural_gradient` (whose objective is built once, for its
+        Gram matrix of the observations; it raises for a policy whose mean is not linear).
+        """
+        if self._linear is None:
+            # shift_return as here: PDIS allows negative rewards with it, whose returns the IS objective would refuse
+            self._linear = LinearRenyiBoundObjective(
+                *self._natural_setup, alpha=2.0, delta=self.delta, shift_return=self._shift_return
+            )
+        return self._linear.natural_gradient(vector, grad)
 
     def admissible(self, vector: th.Tensor) -> bool:
         """As :meth:`RenyiBoundObjective.admissible` (α = 2): then ``c2`` with ``q_k = q_ν`` is finite too."""
@@ -203,14 +248,30 @@ class PerDecisionBoundObjective:
         """
         The scalar whose gradient is the search gradient: ``log L``, minus ``Σ κ log q_ν(a_j|s_j)`` over the stored steps
         (κ held constant, :func:`~sb3_po2pe.common.importance_sampling.per_decision_control_variate`) with
-        ``control_variate``.
+        ``control_variate``; with ``per_step_credit="return"``, minus ``Σ (g - c (g - κ)) log q_ν(a_j|s_j)`` instead, so that
+        every step's credit ``g - κ`` is multiplied by its factor c
+        (:func:`~sb3_po2pe.common.importance_sampling.per_decision_credit_scale`); with ``"policy_gradient"``,
+        ``-Σ (Q - κ_Q) log q_ν(a_j|s_j)`` alone, Q the discounted reward-to-go of
+        :func:`~sb3_po2pe.common.importance_sampling.per_decision_reward_to_go` and κ_Q its per-time-step baseline.
         """
         if not self.control_variate:
             return bound.log_bound
-        (g,) = th.autograd.grad(bound.log_bound, log_q_flat, retain_graph=True)
         with th.no_grad():
             # log ρ = log q_ν(τ_{0:j}) - log Φ(τ_{0:j}), with log Φ = log p - log u over prefixes
             prefixes = zip(self.log_u, log_q_prefixes, self.log_p_prefix, strict=True)
             log_rho = self.blocks.unpad([log_u + log_q - log_p for log_u, log_q, log_p in prefixes])
-            kappa = per_decision_control_variate(g, log_rho, self.blocks.positions, self.blocks.horizon)
+        positions, horizon = self.blocks.positions, self.blocks.horizon
+        if self.per_step_credit == "policy_gradient":
+            with th.no_grad():
+                to_go = per_decision_reward_to_go(
+                    log_rho, self._rewards, self._episode_index, positions, horizon, self.credit_discount
+                )
+                credit = to_go - per_decision_control_variate(to_go, log_rho, positions, horizon)
+            return -(credit * log_q_flat).sum()  # the search descends: along +Σ credit ∇ log q_ν
+        (g,) = th.autograd.grad(bound.log_bound, log_q_flat, retain_graph=True)
+        with th.no_grad():
+            kappa = per_decision_control_variate(g, log_rho, positions, horizon)
+            if self.per_step_credit == "return":
+                scale = per_decision_credit_scale(g, log_rho, self._episode_index, positions, horizon)
+                kappa = g - scale * (g - kappa)
         return bound.log_bound - (kappa * log_q_flat).sum()

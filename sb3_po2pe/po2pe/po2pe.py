@@ -12,7 +12,12 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_po2pe.common.episodic_algorithm import EpisodicAlgorithm
-from sb3_po2pe.common.importance_sampling import CONFIDENCE_FORMS, LOG_FLOAT32_MAX, effective_sample_size
+from sb3_po2pe.common.importance_sampling import (
+    CONFIDENCE_FORMS,
+    LOG_FLOAT32_MAX,
+    PER_STEP_CREDITS,
+    effective_sample_size,
+)
 from sb3_po2pe.common.memory import Batch, BatchMemory, EpisodeCollector, batch_from_arrays
 from sb3_po2pe.common.memory_file import read_memory_file, save_memory_file
 from sb3_po2pe.common.policies import GaussianPolicy
@@ -77,6 +82,11 @@ class PO2PE(EpisodicAlgorithm):
     :param max_log_divergence_per_step: beyond the thesis: when set, the threshold is this value times the
         length of the longest episode in the memory (``log D`` grows with the episode length for the same
         per-step change), replacing ``max_log_divergence``
+    :param max_log_divergence_final: beyond the thesis: when set, the threshold moves linearly with the progress of
+        ``learn()``, from ``max_log_divergence`` at its start to this value at its end (SB3's ``progress_remaining``, as
+        a linear learning-rate schedule: the first update already sits one batch along it, and with
+        ``reset_num_timesteps=False`` the progress counts the earlier steps too): long steps while far from a good
+        policy, short ones near it (a final value above the start makes it grow). None (default): a constant threshold
     :param max_start_log_divergence: when set, no offline step starts from a behavioural policy whose ``log D`` exceeds
         it (the update keeps ν). The original float32 implementation had such a limit without saying so: its gradient
         of the bound is NaN, and it took no step, when ``log D`` at the start is above half the log of the float32
@@ -93,7 +103,7 @@ class PO2PE(EpisodicAlgorithm):
         policies are unchanged; uncentred, not VecNormalize's standardisation;
         :func:`~sb3_po2pe.common.importance_sampling.observation_scaled_gradient`; ``step_size`` is then a length in
         those coordinates, ``train/step_length`` stays one in the policy's). Both need a policy whose mean is linear
-        in its parameters, e.g. ``LinearPolicy``, and neither is available with ``estimator="pdis"``
+        in its parameters, e.g. ``LinearPolicy``; ``"scaled"`` is not available with ``estimator="pdis"``
     :param control_variate: beyond the thesis: subtract from the moment estimate's part of the search gradient the
         control variate ``b Σ_j ρ_j ∇ log q_ν(x_j)``, ``ρ = q_ν / Φ`` (zero mean over the memory's sampling for a fixed
         b; b is fitted by least squares on the same trajectories, which shrinks the direction by O(1/N) along itself,
@@ -105,6 +115,18 @@ class PO2PE(EpisodicAlgorithm):
         :func:`~sb3_po2pe.common.importance_sampling.per_decision_control_variate`, P.10 of ``docs/pdis.md``); for the
         first step with C = 1, G(PO)MDP on the squared reward-to-go with a per-time-step mean baseline. False
         (default): the gradient of the bound, as the thesis
+    :param per_step_credit: beyond the thesis, with ``estimator="pdis"`` and ``control_variate=True``: ``"moment"``
+        (default) credits every step's action as the bound's gradient does, which weights step j by its mean reward-to-go
+        (the early steps dominate); ``"return"`` divides each step's credit by its scale of the reward-to-go (fitted on
+        the other trajectories), so that all time steps weigh alike: for the first step with C = 1, G(PO)MDP on the
+        return with a per-time-step baseline
+        (:func:`~sb3_po2pe.common.importance_sampling.per_decision_credit_scale`, P.11 of ``docs/pdis.md``);
+        ``"policy_gradient"`` replaces the direction by the per-decision policy gradient of the return at ν, every
+        action credited with the ``credit_discount``-discounted rewards that follow it minus a per-time-step baseline
+        (:func:`~sb3_po2pe.common.importance_sampling.per_decision_reward_to_go`, P.12): the bound only sets the step's
+        length, through the divergence rule
+    :param credit_discount: with ``per_step_credit="policy_gradient"``, the discount of each action's reward-to-go in
+        (0, 1] (TRPO and PPO discount their advantages the same way, each step weighted alike); 1 (default): none
     :param confidence: ``"cantelli"`` (default): constant ``(1 - δ)/δ`` as in the original code (the
         thesis's tables were tuned with it); ``"bernstein"``: ``2 log(1/δ)`` as Theorem 4.4.1 writes it
     :param estimator: ``"is"`` (default): the objective is the α-moment of the trajectory-wise importance-weighted
@@ -142,10 +164,13 @@ class PO2PE(EpisodicAlgorithm):
         step_rule: str = "divergence",
         max_log_divergence: float = LOG_FLOAT32_MAX,
         max_log_divergence_per_step: float | None = None,
+        max_log_divergence_final: float | None = None,
         max_start_log_divergence: float | None = None,
         step_search: str = "halving",
         direction: str = "gradient",
         control_variate: bool = False,
+        per_step_credit: str = "moment",
+        credit_discount: float = 1.0,
         confidence: str = "cantelli",
         estimator: str = "is",
         gamma: float = 1.0,
@@ -172,10 +197,13 @@ class PO2PE(EpisodicAlgorithm):
             step_rule=step_rule,
             max_log_divergence=max_log_divergence,
             max_log_divergence_per_step=max_log_divergence_per_step,
+            max_log_divergence_final=max_log_divergence_final,
             max_start_log_divergence=max_start_log_divergence,
             step_search=step_search,
             direction=direction,
             control_variate=control_variate,
+            per_step_credit=per_step_credit,
+            credit_discount=credit_discount,
             confidence=confidence,
             estimator=estimator,
             gamma=gamma,
@@ -207,10 +235,13 @@ class PO2PE(EpisodicAlgorithm):
         self.step_rule = step_rule
         self.max_log_divergence = float(max_log_divergence)
         self.max_log_divergence_per_step = None if max_log_divergence_per_step is None else float(max_log_divergence_per_step)
+        self.max_log_divergence_final = None if max_log_divergence_final is None else float(max_log_divergence_final)
         self.max_start_log_divergence = None if max_start_log_divergence is None else float(max_start_log_divergence)
         self.step_search = step_search
         self.direction = direction
         self.control_variate = bool(control_variate)
+        self.per_step_credit = per_step_credit
+        self.credit_discount = float(credit_discount)
         self.confidence = confidence
         self.estimator = estimator
         self.max_halvings = int(max_halvings)
@@ -370,7 +401,15 @@ class PO2PE(EpisodicAlgorithm):
         )
         if self.estimator == "pdis":
             return PerDecisionBoundObjective(
-                policy, memory, target, target_log_std, gamma=self.gamma, control_variate=self.control_variate, **options
+                policy,
+                memory,
+                target,
+                target_log_std,
+                gamma=self.gamma,
+                control_variate=self.control_variate,
+                per_step_credit=getattr(self, "per_step_credit", "moment"),  # models saved before they existed
+                credit_discount=getattr(self, "credit_discount", 1.0),
+                **options,
             )
         return bound_objective(policy, memory, target, target_log_std, control_variate=self.control_variate, **options)
 
@@ -381,9 +420,7 @@ class PO2PE(EpisodicAlgorithm):
             self.logger.record("train/skipped", 1)
             return
         start = th.as_tensor(self._behavioural_parameters(), dtype=th.float64)
-        threshold = self.max_log_divergence
-        if self.max_log_divergence_per_step is not None:
-            threshold = self.max_log_divergence_per_step * max(int(batch.lengths.max()) for batch in self.memory.batches)
+        threshold = self._divergence_threshold()
         result = optimise_offline(
             objective,
             start,
@@ -416,6 +453,18 @@ class PO2PE(EpisodicAlgorithm):
         self.logger.record("train/step_fraction", result.last_fraction)
         self.logger.record("train/n_halvings", result.n_halvings)
         self.logger.record("train/n_offline_steps", result.n_steps)
+
+    def _divergence_threshold(self) -> float:
+        """The threshold on ``log D`` for this update: constant, per step of the longest episode, or on its schedule."""
+        if self.max_log_divergence_per_step is not None:
+            return self.max_log_divergence_per_step * max(int(batch.lengths.max()) for batch in self.memory.batches)
+        final = getattr(self, "max_log_divergence_final", None)  # None in models saved before it existed
+        if final is None:
+            return self.max_log_divergence
+        # linear in the progress: max_log_divergence at the start of learn() (1 remaining), final at its end (0); the last
+        # batch can end past total_timesteps (episodes are never cut), where the remaining progress is below 0: final
+        remaining = min(max(self._current_progress_remaining, 0.0), 1.0)
+        return final + (self.max_log_divergence - final) * remaining
 
     def _no_step_cause(self, result: OfflineResult, threshold: float | None = None) -> str | None:
         """
@@ -476,21 +525,7 @@ def check_hyperparameters(**values: Any) -> None:
     if not (check_real("step_size", values["step_size"]) > 0.0 and math.isfinite(values["step_size"])):
         raise ValueError(f"step_size must be a finite number > 0, got {values['step_size']!r}")
     check_choice("step_rule", values["step_rule"], STEP_RULES)
-    if not check_real("max_log_divergence", values["max_log_divergence"]) > 0.0:
-        raise ValueError(
-            f"max_log_divergence must be > 0 (default log of the float32 max), got {values['max_log_divergence']!r}"
-        )
-    per_step = values.get("max_log_divergence_per_step")
-    if per_step is not None and not (check_real("max_log_divergence_per_step", per_step) > 0.0 and math.isfinite(per_step)):
-        raise ValueError(f"max_log_divergence_per_step must be None or a finite number > 0, got {per_step!r}")
-    start_limit = values.get("max_start_log_divergence")
-    if start_limit is not None and not (
-        check_real("max_start_log_divergence", start_limit) > 0.0 and math.isfinite(start_limit)
-    ):
-        raise ValueError(
-            "max_start_log_divergence must be None or a finite number > 0 (the original's float32 limit: LOG_FLOAT32_MAX / 2 "
-            f"≈ 44.36), got {start_limit!r}"
-        )
+    _check_divergence_thresholds(values)
     check_choice("step_search", values.get("step_search", "halving"), STEP_SEARCHES)
     if values.get("step_search") == "bisection" and values["step_rule"] == "bound":
         raise ValueError("step_search: 'bisection' needs a divergence threshold (step_rule 'divergence' or 'trust_region')")
@@ -503,18 +538,69 @@ def check_hyperparameters(**values: Any) -> None:
             f"step_rule={values['step_rule']!r} asks of every step); use step_rule='divergence' or control_variate=False"
         )
     check_choice("confidence", values["confidence"], CONFIDENCE_FORMS)
+    check_choice("estimator", values.get("estimator", "is"), ESTIMATORS)
+    if values.get("estimator") == "pdis":
+        check_per_decision_settings(values["alpha"], values["power"])
+        if values.get("direction", "gradient") == "scaled":
+            raise ValueError("direction: 'scaled' is not available with estimator='pdis'; use 'gradient' or 'natural'")
+    credit = values.get("per_step_credit", "moment")
+    check_choice("per_step_credit", credit, PER_STEP_CREDITS)
+    if credit != "moment" and not (values.get("estimator") == "pdis" and control_variate):
+        raise ValueError(
+            f"per_step_credit: {credit!r} needs estimator='pdis' and control_variate=True (its factors weight the "
+            "per-decision credits beside their baseline); use those or per_step_credit='moment'"
+        )
+    discount = values.get("credit_discount", 1.0)
+    if not 0.0 < check_real("credit_discount", discount) <= 1.0:
+        raise ValueError(f"credit_discount must lie in (0, 1] (1: no discount), got {discount!r}")
+    if discount != 1.0 and credit != "policy_gradient":
+        raise ValueError(
+            f"credit_discount: {discount!r} has an effect only with per_step_credit='policy_gradient', not {credit!r}; "
+            "use per_step_credit='policy_gradient' or credit_discount=1.0"
+        )
+
+
+def _check_divergence_thresholds(values: dict[str, Any]) -> None:
+    """The checks of ``max_log_divergence``, its per-step and scheduled forms, and ``max_start_log_divergence``."""
+    if not check_real("max_log_divergence", values["max_log_divergence"]) > 0.0:
+        raise ValueError(
+            f"max_log_divergence must be > 0 (default log of the float32 max), got {values['max_log_divergence']!r}"
+        )
+    per_step = values.get("max_log_divergence_per_step")
+    if per_step is not None and not (check_real("max_log_divergence_per_step", per_step) > 0.0 and math.isfinite(per_step)):
+        raise ValueError(f"max_log_divergence_per_step must be None or a finite number > 0, got {per_step!r}")
     if per_step is not None and values["step_rule"] == "bound":
         raise ValueError(
             "max_log_divergence_per_step: a divergence threshold has no effect with step_rule='bound' (which compares "
             "bounds); use step_rule 'divergence' or 'trust_region', or max_log_divergence_per_step=None"
         )
-    check_choice("estimator", values.get("estimator", "is"), ESTIMATORS)
-    if values.get("estimator") == "pdis":
-        check_per_decision_settings(values["alpha"], values["power"])
-        if values.get("direction", "gradient") != "gradient":
+    final = values.get("max_log_divergence_final")
+    if final is not None:
+        if not (check_real("max_log_divergence_final", final) > 0.0 and math.isfinite(final)):
+            raise ValueError(f"max_log_divergence_final must be None or a finite number > 0, got {final!r}")
+        if not math.isfinite(values["max_log_divergence"]):
             raise ValueError(
-                f"direction: {values['direction']!r} is not available with estimator='pdis'; use direction='gradient'"
+                "max_log_divergence_final: the schedule starts at max_log_divergence, which must then be finite, got "
+                f"{values['max_log_divergence']!r}"
             )
+        if per_step is not None:
+            raise ValueError(
+                "max_log_divergence_final: a schedule of max_log_divergence cannot be combined with "
+                "max_log_divergence_per_step (which replaces it); set one of them to None"
+            )
+        if values["step_rule"] == "bound":
+            raise ValueError(
+                "max_log_divergence_final: a divergence threshold has no effect with step_rule='bound' (which compares "
+                "bounds); use step_rule 'divergence' or 'trust_region', or max_log_divergence_final=None"
+            )
+    start_limit = values.get("max_start_log_divergence")
+    if start_limit is not None and not (
+        check_real("max_start_log_divergence", start_limit) > 0.0 and math.isfinite(start_limit)
+    ):
+        raise ValueError(
+            "max_start_log_divergence must be None or a finite number > 0 (the original's float32 limit: LOG_FLOAT32_MAX / 2 "
+            f"≈ 44.36), got {start_limit!r}"
+        )
 
 
 __all__ = ["ESTIMATORS", "PO2PE", "check_hyperparameters"]
