@@ -189,6 +189,12 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
             dict(control_variate=True, per_step_credit="policy_gradient", credit_discount=0.99, direction="natural"),
         ),
     ),
+    "fast_pdis_pg_discount0.99": (
+        "the task's entry of po2pe_fast.yml with PDIS and the per-decision policy gradient as the direction "
+        "(per_step_credit='policy_gradient', credit_discount=0.99: TRPO's discount, a per-time-step baseline; r - min r "
+        "for the bound)",
+        ("po2pe_fast.yml", {**_PDIS_CV, "per_step_credit": "policy_gradient", "credit_discount": 0.99}),
+    ),
     "fast_natural": (
         "the task's entry of po2pe_fast.yml with the natural gradient (direction='natural')",
         ("po2pe_fast.yml", dict(direction="natural")),

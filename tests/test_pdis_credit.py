@@ -274,6 +274,57 @@ def test_the_policy_gradient_direction_at_the_target_is_gpomdp_with_a_per_time_s
     assert -got == pytest.approx((score * (to_go - baseline)[:, None]).sum(0), rel=1e-9)
 
 
+def test_with_a_mixture_the_objective_credits_the_weighted_reward_to_go_of_the_stored_rewards(monkeypatch):
+    """
+    Two batches, ν away from both (ρ ≠ 1), negative rewards under ``shift_return``: the policy-gradient direction is
+    ``-Σ (Q - κ_Q) ∇ log q_ν`` up to the common factor ``exp(-max log ρ)``, Q computed here from the untranslated
+    rewards and ρ from the densities, with and without the baseline.
+    """
+    rng = np.random.default_rng(4)
+    old, new = np.zeros(OBS_DIM), np.full(OBS_DIM, 0.2)
+    nu = new + 0.3 * BEST
+    batches = [sample_batch(rng, old, n=5), sample_batch(rng, new, n=5)]
+    for batch in batches:
+        batch.rewards = batch.rewards - 0.5  # some negative: the objective needs shift_return, the credit does not
+    memory = memory_of(*batches)
+    obs = np.concatenate([b.observations for b in batches]).astype(np.float64)
+    actions = np.concatenate([b.actions[:, 0] for b in batches])
+    rewards = np.concatenate([b.rewards for b in batches])
+    index = np.concatenate([batches[0].episode_index, batches[1].episode_index + batches[0].n_episodes])
+
+    def log_prefix(weight):
+        per_step = -0.5 * ((actions - obs @ weight) / SIGMA) ** 2
+        out = np.empty(len(actions))
+        for trajectory in np.unique(index):
+            steps = np.flatnonzero(index == trajectory)
+            out[steps] = np.cumsum(per_step[steps])
+        return out
+
+    log_rho = log_prefix(nu) - (np.logaddexp(log_prefix(old), log_prefix(new)) - np.log(2.0))
+    rho, position = np.exp(log_rho - log_rho.max()), step_positions(th.as_tensor(index), int(index.max()) + 1).numpy()
+    q = np.array(
+        [(0.9 ** (position[later] - position[k]) * (rho * rewards)[later]).sum() for k in range(len(index))
+         for later in [(index == index[k]) & (position >= position[k])]]
+    )  # fmt: skip
+    score = (actions - obs @ nu)[:, None] * obs / SIGMA**2
+    for with_baseline in (False, True):
+        if not with_baseline:
+            monkeypatch.setattr(per_decision_objective, "per_decision_control_variate", lambda g, *a: th.zeros_like(g))
+        else:
+            monkeypatch.undo()
+        kappa = np.zeros(len(index))
+        if with_baseline:  # the leave-one-out least-squares fit of Q on ρ at each step, by brute force
+            for k in range(len(index)):
+                others = (position == position[k]) & (index != index[k])
+                kappa[k] = (q[others] * rho[others]).sum() / (rho[others] ** 2).sum() * rho[k] if others.any() else 0.0
+        objective = PerDecisionBoundObjective(
+            make_policy(), memory, new, np.array([LOG_STD]), delta=0.9, shift_return=True, control_variate=True,
+            per_step_credit="policy_gradient", credit_discount=0.9,
+        )  # fmt: skip
+        got = objective.evaluate(th.as_tensor(nu), with_grad=True)[1].numpy()
+        assert -got == pytest.approx((score * (q - kappa)[:, None]).sum(0), rel=1e-8), with_baseline
+
+
 def test_with_a_mixture_the_weighted_reward_to_go_gives_the_policy_gradient_at_nu():
     """
     Monte Carlo: with memories of two batches (old and new policies, ν away from both), the mean of
@@ -364,7 +415,8 @@ def test_pdis_takes_the_natural_gradient_of_the_linear_policy(monkeypatch):
     gram = obs.T @ obs / len(obs)
     gram += 1e-6 * np.diag(gram).mean() * np.eye(OBS_DIM)  # the package's damping, relative to the mean diagonal
     assert got == pytest.approx(SIGMA**2 * np.linalg.solve(gram, grad.numpy()), rel=1e-9)
-    # negative rewards, translated by shift_return, as PDIS allows (the Swimmer's): the same direction
+    # negative rewards, translated by shift_return, as PDIS allows (the Swimmer's): it is built (the first version
+    # built its helper objective without shift_return and raised here) and gives the same direction
     batch.rewards = batch.rewards - 2.0
     batch.returns = batch.episode_rewards = np.bincount(batch.episode_index, weights=batch.rewards)
     shifted = PerDecisionBoundObjective(

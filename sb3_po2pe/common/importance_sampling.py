@@ -979,7 +979,8 @@ def per_decision_reward_to_go(
     normalised step does not see; ρ far below it underflow to 0), by a backward recursion over the time steps.
 
     :param log_rho: shape ``(T,)``, ``log q_ν(τ_{0:t}) - log Φ(τ_{0:t})`` at every stored step
-    :param rewards: shape ``(T,)``, the rewards ``r_t`` (as the objective uses them: translated with ``shift_return``)
+    :param rewards: shape ``(T,)``, the rewards ``r_t`` (the stored ones: a translation would add ``-min r`` per step,
+        which rewards or punishes the episode's length where that depends on the policy)
     :param episode_index: shape ``(T,)``, the trajectory (0 .. N-1) of every stored step
     :param positions: shape ``(T,)``, the time step of every stored step (:func:`step_positions`)
     :param horizon: the longest trajectory

@@ -146,8 +146,9 @@ class PerDecisionBoundObjective:
         #: the trajectories in blocks of similar lengths: the padded size stays below twice the stored steps
         self.blocks = TrajectoryBlocks(th.as_tensor(index, dtype=th.long), int(index.max()) + 1)
         log_rewards = objective_log_rewards(rewards, self.blocks.positions.numpy(), gamma, shift_return)  # raises early
-        #: the rewards as the objective uses them, translated with shift_return (the policy-gradient credit's)
-        self._rewards = th.as_tensor(rewards - rewards.min() if shift_return else rewards, dtype=th.float64)
+        #: the stored rewards, untranslated and undiscounted: the policy-gradient credit's (it needs no r >= 0, and a
+        #: translation would reward or punish the episode's length where it depends on the policy)
+        self._rewards = th.as_tensor(rewards, dtype=th.float64)
         self.trajectories = RenyiBoundObjective(
             policy, memory, target_parameters, target_log_std, alpha, delta, penalization, confidence, 1.0, shift_return
         )
