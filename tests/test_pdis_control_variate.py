@@ -208,12 +208,16 @@ def test_with_a_mixture_the_subtracted_score_averages_to_zero(monkeypatch, weigh
         assert np.any(np.abs(sums.mean(axis=0)) > 8 * standard_error)  # measured: 38 at 500 batches
 
 
+def learn_pendulum(steps: int, **kwargs) -> tuple[list[float], PO2PE]:
+    """PDIS-PO²PE with the control variate (and ``kwargs``) on a 100-step InvertedPendulum: its episodes' returns."""
+    model = PO2PE("LinearPolicy", gym.make("InvertedPendulum-v5", max_episode_steps=100), n_episodes=10, delta=0.9,
+                  estimator="pdis", control_variate=True, seed=3, **kwargs)  # fmt: skip
+    model.learn(steps)
+    return [info["r"] for info in model.ep_info_buffer], model
+
+
 def test_po2pe_with_pdis_and_the_control_variate_learns_and_keeps_it_when_saved(tmp_path, monkeypatch):
-    def learn(steps: int) -> list[float]:
-        model = PO2PE("LinearPolicy", gym.make("InvertedPendulum-v5", max_episode_steps=100), n_episodes=10, delta=0.9,
-                      estimator="pdis", control_variate=True, seed=3)  # fmt: skip
-        model.learn(steps)
-        return [info["r"] for info in model.ep_info_buffer], model
+    learn = learn_pendulum
 
     calls = []
     fit = per_decision_objective.per_decision_control_variate

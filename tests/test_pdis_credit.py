@@ -12,7 +12,6 @@ on-policy policy gradient at ν (and not without the ρ); learning, refusals, sa
 with PDIS against F^-1 g computed with numpy.
 """
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -21,7 +20,16 @@ from sb3_po2pe import PO2PE
 from sb3_po2pe.common.importance_sampling import per_decision_credit_scale, per_decision_reward_to_go, step_positions
 from sb3_po2pe.po2pe import per_decision_objective
 from sb3_po2pe.po2pe.per_decision_objective import PerDecisionBoundObjective
-from tests.test_pdis_control_variate import BEST, LOG_STD, OBS_DIM, SIGMA, make_policy, memory_of, sample_batch
+from tests.test_pdis_control_variate import (
+    BEST,
+    LOG_STD,
+    OBS_DIM,
+    SIGMA,
+    learn_pendulum,
+    make_policy,
+    memory_of,
+    sample_batch,
+)
 
 
 def brute_force_scale(g: np.ndarray, log_rho: np.ndarray, index: np.ndarray, position: np.ndarray) -> np.ndarray:
@@ -207,10 +215,7 @@ def test_bad_credit_settings_fail_at_construction(kwargs):
 
 def test_po2pe_uses_it_learns_with_it_and_keeps_it_when_saved(tmp_path, monkeypatch):
     def learn(steps: int):
-        model = PO2PE("LinearPolicy", gym.make("InvertedPendulum-v5", max_episode_steps=100), n_episodes=10, delta=0.9,
-                      estimator="pdis", control_variate=True, per_step_credit="return", seed=3)  # fmt: skip
-        model.learn(steps)
-        return [info["r"] for info in model.ep_info_buffer], model
+        return learn_pendulum(steps, per_step_credit="return")
 
     calls = []
     scale = per_decision_objective.per_decision_credit_scale
@@ -386,11 +391,7 @@ def test_the_policy_gradient_credit_learns_refuses_bad_discounts_and_is_saved(tm
             PO2PE("LinearPolicy", "InvertedPendulum-v5", estimator="pdis", control_variate=True, **kwargs)
 
     def learn(steps: int):
-        model = PO2PE("LinearPolicy", gym.make("InvertedPendulum-v5", max_episode_steps=100), n_episodes=10, delta=0.9,
-                      estimator="pdis", control_variate=True, per_step_credit="policy_gradient", credit_discount=0.95,
-                      seed=3)  # fmt: skip
-        model.learn(steps)
-        return [info["r"] for info in model.ep_info_buffer], model
+        return learn_pendulum(steps, per_step_credit="policy_gradient", credit_discount=0.95)
 
     returns, model = learn(15_000)
     assert np.mean(returns[-10:]) > 60, returns[-10:]
