@@ -195,6 +195,31 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
         "for the bound)",
         ("po2pe_fast.yml", {**_PDIS_CV, "per_step_credit": "policy_gradient", "credit_discount": 0.99}),
     ),
+    **{
+        f"fast_pdis_adv{'' if lam == 0.95 else f'_lambda{lam}'}": (
+            "the task's entry of po2pe_fast.yml with PDIS and the per-decision generalised advantage estimate on a learned "
+            f"V(s, t) as the direction (per_step_credit='advantage', credit_discount=0.99, credit_lambda={lam}: TRPO's "
+            "discount, λ and critic, regressed on the newest batch; r - min r for the bound)",
+            (
+                "po2pe_fast.yml",
+                {**_PDIS_CV, "per_step_credit": "advantage", "credit_discount": 0.99, "credit_lambda": lam},
+            ),
+        )
+        for lam in (0.95, 1.0, 0.9)
+    },
+    "fast_pdis_adv_critic500": (
+        "as fast_pdis_adv with the critic's minibatches of 500 steps (the RL Zoo's TRPO batch_size; the default "
+        "is 64: with 500 V was under-fitted on small batches)",
+        (
+            "po2pe_fast.yml",
+            {
+                **_PDIS_CV,
+                "per_step_credit": "advantage",
+                "credit_discount": 0.99,
+                "critic_kwargs": dict(batch_size=500),
+            },
+        ),
+    ),
     "fast_natural": (
         "the task's entry of po2pe_fast.yml with the natural gradient (direction='natural')",
         ("po2pe_fast.yml", dict(direction="natural")),

@@ -953,8 +953,71 @@ def per_decision_control_variate(
 #: How PDIS-PO²PE's search gradient credits each step's action: "moment", the gradient of the bound (the thesis);
 #: "return", every step's credit divided by its scale of the reward-to-go (:func:`per_decision_credit_scale`);
 #: "policy_gradient", the per-decision policy gradient of the return with a discounted reward-to-go
-#: (:func:`per_decision_reward_to_go`), the bound setting only the step's length.
-PER_STEP_CREDITS = ("moment", "return", "policy_gradient")
+#: (:func:`per_decision_reward_to_go`), the bound setting only the step's length; "advantage", the same with each
+#: action's reward-to-go replaced by a generalised advantage estimate on a learned state value (:func:`temporal_differences`).
+PER_STEP_CREDITS = ("moment", "return", "policy_gradient", "advantage")
+
+
+def temporal_differences(
+    rewards: th.Tensor,
+    values: th.Tensor,
+    episode_index: th.Tensor,
+    positions: th.Tensor,
+    horizon: int,
+    discount: float = 1.0,
+) -> th.Tensor:
+    """
+    Beyond the thesis: the temporal differences ``δ_t = r_t + discount V(s_{t+1}) - V(s_t)`` of every stored step, with
+    ``V(s_{t+1}) = 0`` after a trajectory's last step (``per_step_credit="advantage"``; P.13 of ``docs/pdis.md``). PO²PE's
+    objective is the return of the whole episode, whether it ended or reached its time limit: nothing follows the last
+    step, so the value after it is 0 (the value function sees the time step, :mod:`sb3_po2pe.common.value_function`).
+
+    :param rewards: shape ``(T,)``, the stored rewards
+    :param values: shape ``(T,)``, ``V(s_t)`` at every stored step
+    :param episode_index: shape ``(T,)``, the trajectory (0 .. N-1) of every stored step
+    :param positions: shape ``(T,)``, the time step of every stored step (:func:`step_positions`)
+    :param horizon: the longest trajectory
+    :param discount: in (0, 1]
+    :return: shape ``(T,)``, δ
+    """
+    n_trajectories = int(episode_index.max()) + 1 if len(episode_index) else 0
+    dense = pad_steps(values, episode_index, positions, n_trajectories, horizon + 1, 0.0)  # 0 from each end on
+    following = dense[episode_index, positions + 1]
+    return rewards + discount * following - values
+
+
+def generalised_advantages(
+    log_rho: th.Tensor,
+    deltas: th.Tensor,
+    episode_index: th.Tensor,
+    positions: th.Tensor,
+    horizon: int,
+    discount: float,
+    credit_lambda: float,
+) -> th.Tensor:
+    """
+    Beyond the thesis: the per-decision generalised advantage estimate of every stored step, times its prefix ratio
+    (``per_step_credit="advantage"``; P.13 of ``docs/pdis.md``),
+
+        ``A_{τ,j} = Σ_{t>=j} (discount λ)^(t-j) ρ_{τ,t} δ_t``,   ``ρ_{τ,t} = q_ν(τ_{0:t}) / Φ(τ_{0:t})``,
+
+    :func:`per_decision_reward_to_go` on the temporal differences with the discount ``discount λ``. With ρ = 1 (one
+    batch, at its behavioural policy) it is GAE(γ, λ) (Schulman et al., 2016). With λ = 1 it is the reward-to-go of
+    (P.12) plus terms of zero mean over the memory's sampling for a V that does not depend on the memory's trajectories
+    (``-ρ_{τ,j} V(s_j)``, a state baseline, and ``discount^(t-j) (ρ_{τ,t-1} - ρ_{τ,t}) V(s_t)`` for t > j, each of zero
+    mean given the trajectory up to ``s_t``; a V fitted on the memory makes that approximate); with λ < 1 it trades that
+    unbiasedness for the lower variance of the bootstrapped V, as GAE does.
+
+    :param log_rho: shape ``(T,)``, ``log q_ν(τ_{0:t}) - log Φ(τ_{0:t})``; zeros: on-policy GAE
+    :param deltas: shape ``(T,)``, :func:`temporal_differences`
+    :param episode_index: shape ``(T,)``, the trajectory (0 .. N-1) of every stored step
+    :param positions: shape ``(T,)``, the time step of every stored step
+    :param horizon: the longest trajectory
+    :param discount: the δ's discount, in (0, 1]
+    :param credit_lambda: λ, in [0, 1]
+    :return: shape ``(T,)``, ``A`` divided by ``exp(max log ρ)``
+    """
+    return per_decision_reward_to_go(log_rho, deltas, episode_index, positions, horizon, discount * credit_lambda)
 
 
 def per_decision_reward_to_go(
@@ -984,7 +1047,7 @@ def per_decision_reward_to_go(
     :param episode_index: shape ``(T,)``, the trajectory (0 .. N-1) of every stored step
     :param positions: shape ``(T,)``, the time step of every stored step (:func:`step_positions`)
     :param horizon: the longest trajectory
-    :param discount: in (0, 1]
+    :param discount: in [0, 1]
     :return: shape ``(T,)``, ``Q`` divided by ``exp(max log ρ)``
     """
     n_trajectories = int(episode_index.max()) + 1 if len(episode_index) else 0

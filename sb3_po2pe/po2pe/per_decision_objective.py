@@ -15,6 +15,7 @@ from sb3_po2pe.common.importance_sampling import (
     PerDecisionTerms,
     TrajectoryBlocks,
     gaussian_log_prob,
+    generalised_advantages,
     log_gaussian_penalty_integral,
     log_mixture_density,
     log_moment_weights,
@@ -24,6 +25,7 @@ from sb3_po2pe.common.importance_sampling import (
     per_decision_credit_scale,
     per_decision_reward_to_go,
     per_decision_trajectory_terms,
+    temporal_differences,
 )
 from sb3_po2pe.common.memory import BatchMemory
 from sb3_po2pe.common.policies import GaussianPolicy
@@ -103,8 +105,14 @@ class PerDecisionBoundObjective:
         (:func:`~sb3_po2pe.common.importance_sampling.per_decision_credit_scale`, P.11), so that all time steps weigh
         alike; ``"policy_gradient"`` replaces the direction by the per-decision policy gradient of the return at ν, each
         action credited with the (``credit_discount``-discounted) rewards that follow it, minus the per-time-step
-        baseline (P.12); the bound then only sets the step's length (through the divergence rule)
-    :param credit_discount: the discount of the reward-to-go with ``per_step_credit="policy_gradient"``, in (0, 1]
+        baseline (P.12); the bound then only sets the step's length (through the divergence rule); ``"advantage"``,
+        the same with each action credited with the per-decision generalised advantage estimate on the learned values
+        ``step_values`` (:func:`~sb3_po2pe.common.importance_sampling.generalised_advantages`, P.13)
+    :param credit_discount: the discount of the reward-to-go with ``per_step_credit="policy_gradient"`` or of the
+        temporal differences with ``"advantage"``, in (0, 1]
+    :param step_values: with ``per_step_credit="advantage"``: ``V(s_t)`` at every stored step, shape ``(T,)`` in the
+        memory's order
+    :param credit_lambda: λ of the advantage estimate, in [0, 1]
     """
 
     def __init__(
@@ -123,6 +131,8 @@ class PerDecisionBoundObjective:
         control_variate: bool = False,
         per_step_credit: str = "moment",
         credit_discount: float = 1.0,
+        step_values: np.ndarray | None = None,
+        credit_lambda: float = 1.0,
     ):
         check_per_decision_settings(alpha, power)
         check_bool("control_variate", control_variate)
@@ -134,8 +144,13 @@ class PerDecisionBoundObjective:
             )
         if not 0.0 < float(credit_discount) <= 1.0:
             raise ValueError(f"credit_discount must lie in (0, 1], got {credit_discount!r}")
+        if not 0.0 <= float(credit_lambda) <= 1.0:
+            raise ValueError(f"credit_lambda must lie in [0, 1], got {credit_lambda!r}")
+        if (step_values is None) != (per_step_credit != "advantage"):
+            raise ValueError("step_values: give the values V(s_t) with per_step_credit='advantage', and only then")
         self.control_variate = bool(control_variate)
         self.per_step_credit, self.credit_discount = per_step_credit, float(credit_discount)
+        self.credit_lambda = float(credit_lambda)
         self.delta, self.penalization, self.confidence = delta, penalization, confidence
         rewards = memory.concatenated_rewards()
         _, _, index, _ = memory.concatenated()
@@ -149,6 +164,14 @@ class PerDecisionBoundObjective:
         #: the stored rewards, untranslated and undiscounted: the policy-gradient credit's (it needs no r >= 0, and a
         #: translation would reward or punish the episode's length where it depends on the policy)
         self._rewards = th.as_tensor(rewards, dtype=th.float64)
+        self._values = None
+        if step_values is not None:
+            self._values = th.as_tensor(np.asarray(step_values, dtype=np.float64))
+            if self._values.shape != self._rewards.shape or not th.isfinite(self._values).all():
+                raise ValueError(
+                    f"step_values: need one finite value per stored step, shape {tuple(self._rewards.shape)}, got shape "
+                    f"{tuple(self._values.shape)}" + ("" if self._values.shape != self._rewards.shape else " with NaN or inf")
+                )
         self.trajectories = RenyiBoundObjective(
             policy, memory, target_parameters, target_log_std, alpha, delta, penalization, confidence, 1.0, shift_return
         )
@@ -253,7 +276,9 @@ class PerDecisionBoundObjective:
         every step's credit ``g - κ`` is multiplied by its factor c
         (:func:`~sb3_po2pe.common.importance_sampling.per_decision_credit_scale`); with ``"policy_gradient"``,
         ``-Σ (Q - κ_Q) log q_ν(a_j|s_j)`` alone, Q the discounted reward-to-go of
-        :func:`~sb3_po2pe.common.importance_sampling.per_decision_reward_to_go` and κ_Q its per-time-step baseline.
+        :func:`~sb3_po2pe.common.importance_sampling.per_decision_reward_to_go` and κ_Q its per-time-step baseline; with
+        ``"advantage"``, Q replaced by the per-decision advantage estimate of
+        :func:`~sb3_po2pe.common.importance_sampling.generalised_advantages`.
         """
         if not self.control_variate:
             return bound.log_bound
@@ -262,11 +287,19 @@ class PerDecisionBoundObjective:
             prefixes = zip(self.log_u, log_q_prefixes, self.log_p_prefix, strict=True)
             log_rho = self.blocks.unpad([log_u + log_q - log_p for log_u, log_q, log_p in prefixes])
         positions, horizon = self.blocks.positions, self.blocks.horizon
-        if self.per_step_credit == "policy_gradient":
+        if self.per_step_credit in ("policy_gradient", "advantage"):
             with th.no_grad():
-                to_go = per_decision_reward_to_go(
-                    log_rho, self._rewards, self._episode_index, positions, horizon, self.credit_discount
-                )
+                if self._values is not None:
+                    deltas = temporal_differences(
+                        self._rewards, self._values, self._episode_index, positions, horizon, self.credit_discount
+                    )
+                    to_go = generalised_advantages(
+                        log_rho, deltas, self._episode_index, positions, horizon, self.credit_discount, self.credit_lambda
+                    )
+                else:
+                    to_go = per_decision_reward_to_go(
+                        log_rho, self._rewards, self._episode_index, positions, horizon, self.credit_discount
+                    )
                 credit = to_go - per_decision_control_variate(to_go, log_rho, positions, horizon)
             return -(credit * log_q_flat).sum()  # the search descends: along +Σ credit ∇ log q_ν
         (g,) = th.autograd.grad(bound.log_bound, log_q_flat, retain_graph=True)

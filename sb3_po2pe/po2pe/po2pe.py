@@ -1,13 +1,16 @@
 """PO²PE: Policy Optimization via Optimal Policy Evaluation (thesis Algorithm 4.1) for Stable-Baselines3."""
 
+import io
 import math
 import os
+import pathlib
 import warnings
 from typing import Any, TypeVar, Union
 
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -17,11 +20,13 @@ from sb3_po2pe.common.importance_sampling import (
     LOG_FLOAT32_MAX,
     PER_STEP_CREDITS,
     effective_sample_size,
+    step_positions,
 )
 from sb3_po2pe.common.memory import Batch, BatchMemory, EpisodeCollector, batch_from_arrays
 from sb3_po2pe.common.memory_file import read_memory_file, save_memory_file
 from sb3_po2pe.common.policies import GaussianPolicy
 from sb3_po2pe.common.validation import check_bool, check_choice, check_integer, check_real
+from sb3_po2pe.common.value_function import StateValueFunction, check_critic_kwargs
 from sb3_po2pe.po2pe.offline_optimisation import (
     DIRECTIONS,
     STEP_RULES,
@@ -36,6 +41,19 @@ from sb3_po2pe.po2pe.offline_optimisation import (
 from sb3_po2pe.po2pe.per_decision_objective import PerDecisionBoundObjective, check_per_decision_settings
 
 SelfPO2PE = TypeVar("SelfPO2PE", bound="PO2PE")
+
+#: λ of the advantage credit when ``credit_lambda`` is None: SB3's ``gae_lambda`` default
+DEFAULT_CREDIT_LAMBDA = 0.95
+#: the state dicts of the critic of ``per_step_credit="advantage"`` in a model zip
+CRITIC_STATES = ("critic", "critic.optimizer")
+
+
+class CriticMismatchError(ValueError, RuntimeError):
+    """
+    A saved critic whose layers differ from the model's (``critic_kwargs``). A ``ValueError``; also a ``RuntimeError``
+    so that SB3's ``load``, which retries a ``ValueError`` as an old DQN zip, passes it on unchanged.
+    """
+
 
 #: ``"is"``: one importance weight per trajectory (eq. 4.5, bound "max-d2"); ``"pdis"``: per-decision weights
 #: (thesis §5.4, bound "pdis-max", docs/pdis.md)
@@ -124,9 +142,20 @@ class PO2PE(EpisodicAlgorithm):
         ``"policy_gradient"`` replaces the direction by the per-decision policy gradient of the return at ν, every
         action credited with the ``credit_discount``-discounted rewards that follow it minus a per-time-step baseline
         (:func:`~sb3_po2pe.common.importance_sampling.per_decision_reward_to_go`, P.12): the bound only sets the step's
-        length, through the divergence rule
+        length, through the divergence rule; ``"advantage"``, the same with each action credited with a generalised
+        advantage estimate on a learned state value ``V(s, t)`` (the critic of TRPO and PPO, regressed on the λ-returns
+        of every collected batch when it arrives, before the update; its temporal differences weighted per decision,
+        :func:`~sb3_po2pe.common.importance_sampling.generalised_advantages`, P.13)
     :param credit_discount: with ``per_step_credit="policy_gradient"``, the discount of each action's reward-to-go in
-        (0, 1] (TRPO and PPO discount their advantages the same way, each step weighted alike); 1 (default): none
+        (0, 1] (TRPO and PPO discount their advantages the same way, each step weighted alike), with ``"advantage"`` the
+        γ of the temporal differences and of the critic's targets (TRPO's is 0.99); 1 (default): none
+    :param credit_lambda: with ``per_step_credit="advantage"``, the λ of the advantage estimate in [0, 1]; None
+        (default): 0.95, SB3's ``gae_lambda``. 1: the discounted reward-to-go with V as a baseline (unbiased for a V
+        that does not depend on the memory's trajectories; the fitted one does, through the newest batch)
+    :param critic_kwargs: with ``per_step_credit="advantage"``, the value function's settings, keys among ``net_arch``
+        (default ``[64, 64]``), ``learning_rate`` (``1e-3``), ``n_epochs`` (10 passes over the newest batch per update),
+        ``batch_size`` (64) and ``time_scale`` (1000: the time step's divisor in V's input); None: those defaults
+        (:data:`~sb3_po2pe.common.value_function.CRITIC_DEFAULTS`)
     :param confidence: ``"cantelli"`` (default): constant ``(1 - δ)/δ`` as in the original code (the
         thesis's tables were tuned with it); ``"bernstein"``: ``2 log(1/δ)`` as Theorem 4.4.1 writes it
     :param estimator: ``"is"`` (default): the objective is the α-moment of the trajectory-wise importance-weighted
@@ -171,6 +200,8 @@ class PO2PE(EpisodicAlgorithm):
         control_variate: bool = False,
         per_step_credit: str = "moment",
         credit_discount: float = 1.0,
+        credit_lambda: float | None = None,
+        critic_kwargs: dict[str, Any] | None = None,
         confidence: str = "cantelli",
         estimator: str = "is",
         gamma: float = 1.0,
@@ -204,6 +235,8 @@ class PO2PE(EpisodicAlgorithm):
             control_variate=control_variate,
             per_step_credit=per_step_credit,
             credit_discount=credit_discount,
+            credit_lambda=credit_lambda,
+            critic_kwargs=critic_kwargs,
             confidence=confidence,
             estimator=estimator,
             gamma=gamma,
@@ -242,6 +275,11 @@ class PO2PE(EpisodicAlgorithm):
         self.control_variate = bool(control_variate)
         self.per_step_credit = per_step_credit
         self.credit_discount = float(credit_discount)
+        self.credit_lambda = None if credit_lambda is None else float(credit_lambda)
+        self.critic_kwargs = critic_kwargs
+        self.critic: StateValueFunction | None = None
+        #: the critic's minibatch shuffles (its own generator: the exploration noise does not depend on the critic)
+        self._critic_rng: np.random.Generator | None = None
         self.confidence = confidence
         self.estimator = estimator
         self.max_halvings = int(max_halvings)
@@ -270,6 +308,12 @@ class PO2PE(EpisodicAlgorithm):
         if self._target_parameters is None:
             self._target_parameters = self._behavioural_parameters()
             self._target_log_std = self._behavioural_log_std()
+        self.critic = None
+        if getattr(self, "per_step_credit", "moment") == "advantage":
+            observation_dim = int(np.prod(self.observation_space.shape))  # type: ignore[arg-type]
+            self.critic = StateValueFunction(observation_dim, **check_critic_kwargs(self.critic_kwargs))
+            if getattr(self, "_critic_rng", None) is None:  # load() restores it
+                self._critic_rng = np.random.default_rng(None if self.seed is None else [self.seed, 1])
 
     def _batches_in_memory(self) -> int:
         return self.capacity
@@ -280,6 +324,51 @@ class PO2PE(EpisodicAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "memory"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        names, variables = super()._get_torch_save_params()
+        if getattr(self, "critic", None) is not None:
+            names = [*names, *CRITIC_STATES]
+        return names, variables
+
+    def set_random_seed(self, seed: int | None = None) -> None:
+        super().set_random_seed(seed)
+        if seed is not None and getattr(self, "critic", None) is not None:
+            self._critic_rng = np.random.default_rng([seed, 1])
+
+    def set_parameters(
+        self,
+        load_path_or_dict: Union[str, pathlib.Path, io.BufferedIOBase, dict[str, Any]],
+        exact_match: bool = True,
+        device: Union[th.device, str] = "auto",
+    ) -> None:
+        """
+        SB3's ``set_parameters``, with the critic reconciled: a saved critic this model does not use (another
+        ``per_step_credit`` given to ``load``) is ignored; a model with a critic given parameters without one (a zip
+        of another credit, to continue with ``per_step_credit="advantage"``) keeps its new critic, which learns from
+        the next batch on.
+
+        :raises ValueError: naming ``critic_kwargs`` when the saved critic's layers differ from this model's
+        """
+        params = load_path_or_dict
+        if not isinstance(params, dict):
+            _, params, _ = load_from_zip_file(params, device=device, load_data=False)
+        params = dict(params or {})
+        critic = getattr(self, "critic", None)
+        if critic is None:
+            for name in CRITIC_STATES:
+                params.pop(name, None)
+        elif "critic" not in params:
+            params["critic"], params["critic.optimizer"] = critic.state_dict(), critic.optimizer.state_dict()
+        else:
+            saved = {key: tuple(value.shape) for key, value in params["critic"].items()}
+            own = {key: tuple(value.shape) for key, value in critic.state_dict().items()}
+            if saved != own:
+                raise CriticMismatchError(
+                    f"critic_kwargs: the saved critic's layers {saved} differ from this model's {own}; load it with the "
+                    "critic_kwargs it was saved with"
+                )
+        super().set_parameters(params, exact_match, device)
 
     def save_memory(self, path: str | os.PathLike) -> None:
         """
@@ -365,6 +454,11 @@ class PO2PE(EpisodicAlgorithm):
         batch = self._last_batch
         self._record_batch(batch)
         self.logger.record("train/memory_batches", len(self.memory))
+        if self.critic is not None:  # per_step_credit="advantage": V on the newest batch first, as TRPO's critic
+            assert self._critic_rng is not None
+            loss, explained = self.critic.fit_batch(batch, self.credit_discount, self._credit_lambda(), self._critic_rng)
+            self.logger.record("train/value_loss", loss)
+            self.logger.record("train/explained_variance", explained)
 
         if self.memory.is_full:  # as in the original implementation, optimise once the memory is full
             self._optimise()
@@ -409,9 +503,26 @@ class PO2PE(EpisodicAlgorithm):
                 control_variate=self.control_variate,
                 per_step_credit=getattr(self, "per_step_credit", "moment"),  # models saved before they existed
                 credit_discount=getattr(self, "credit_discount", 1.0),
+                step_values=self._memory_values(),
+                credit_lambda=self._credit_lambda(),
                 **options,
             )
         return bound_objective(policy, memory, target, target_log_std, control_variate=self.control_variate, **options)
+
+    def _credit_lambda(self) -> float:
+        """λ of the advantage credit: ``credit_lambda``, or SB3's default 0.95."""
+        value = getattr(self, "credit_lambda", None)  # None in models saved before it existed
+        return DEFAULT_CREDIT_LAMBDA if value is None else value
+
+    def _memory_values(self) -> np.ndarray | None:
+        """With the critic: ``V(s_t, t)`` at every stored step, in the memory's order; else None."""
+        if self.critic is None:
+            return None
+        values = []
+        for batch in self.memory.batches:
+            positions = step_positions(th.as_tensor(batch.episode_index, dtype=th.long), batch.n_episodes).numpy()
+            values.append(self.critic.predict(batch.observations, positions))
+        return np.concatenate(values)
 
     def _optimise(self) -> None:
         """Move the behavioural policy ν down the bound L_i (Theorem 4.4.1) and log what happened."""
@@ -545,6 +656,7 @@ def check_hyperparameters(**values: Any) -> None:
             raise ValueError("direction: 'scaled' is not available with estimator='pdis'; use 'gradient' or 'natural'")
     credit = values.get("per_step_credit", "moment")
     check_choice("per_step_credit", credit, PER_STEP_CREDITS)
+    _check_advantage_settings(values, credit)
     if credit != "moment" and not (values.get("estimator") == "pdis" and control_variate):
         raise ValueError(
             f"per_step_credit: {credit!r} needs estimator='pdis' and control_variate=True (its factors weight the "
@@ -553,10 +665,25 @@ def check_hyperparameters(**values: Any) -> None:
     discount = values.get("credit_discount", 1.0)
     if not 0.0 < check_real("credit_discount", discount) <= 1.0:
         raise ValueError(f"credit_discount must lie in (0, 1] (1: no discount), got {discount!r}")
-    if discount != 1.0 and credit != "policy_gradient":
+    if discount != 1.0 and credit not in ("policy_gradient", "advantage"):
         raise ValueError(
-            f"credit_discount: {discount!r} has an effect only with per_step_credit='policy_gradient', not {credit!r}; "
-            "use per_step_credit='policy_gradient' or credit_discount=1.0"
+            f"credit_discount: {discount!r} has an effect only with per_step_credit 'policy_gradient' or 'advantage', not "
+            f"{credit!r}; use one of those or credit_discount=1.0"
+        )
+
+
+def _check_advantage_settings(values: dict[str, Any], credit: str) -> None:
+    """``credit_lambda`` and ``critic_kwargs``: in range, and given only with ``per_step_credit="advantage"``."""
+    credit_lambda = values.get("credit_lambda")
+    if credit_lambda is not None and not 0.0 <= check_real("credit_lambda", credit_lambda) <= 1.0:
+        raise ValueError(f"credit_lambda must be None (0.95, SB3's default) or lie in [0, 1], got {credit_lambda!r}")
+    critic_kwargs = values.get("critic_kwargs")
+    check_critic_kwargs(critic_kwargs)
+    if credit != "advantage" and (credit_lambda is not None or critic_kwargs is not None):
+        name = "credit_lambda" if credit_lambda is not None else "critic_kwargs"
+        raise ValueError(
+            f"{name}: has an effect only with per_step_credit='advantage' (the learned value's advantage credit), not "
+            f"{credit!r}; use per_step_credit='advantage' or {name}=None"
         )
 
 

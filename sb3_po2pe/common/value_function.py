@@ -1,0 +1,151 @@
+"""
+Beyond the thesis: a learned state value V(s, t) for the advantage credit of PDIS-PO²PE (``per_step_credit="advantage"``,
+P.13 of ``docs/pdis.md``), the critic TRPO and PPO learn beside their policy: an MLP regressed on λ-returns of the
+newest batch. PO²PE's objective is the return of a whole (finite) episode, so V also sees the time step: two states
+alike, one near the time limit, have different values.
+"""
+
+import itertools
+from typing import Any
+
+import numpy as np
+import torch as th
+from torch import nn
+
+from sb3_po2pe.common.importance_sampling import generalised_advantages, step_positions, temporal_differences
+from sb3_po2pe.common.memory import Batch
+
+#: The settings of the value function (``critic_kwargs``) and their defaults: sb3-contrib TRPO's critic (``net_arch=[64,
+#: 64]``, Adam at ``1e-3``, 10 passes a batch) with minibatches of 64 steps. PO²PE's batches are small (a few episodes),
+#: and with the 500 of ``zoo_hyperparams/trpo_modern.yml`` V was under-fitted: on a 100-step InvertedPendulum with
+#: batches of 1000 steps the explained variance stayed below 0.35 over 15k steps, against 0.94-0.99 at the end with 64
+#: (docs/pdis.md, P.13);
+#: ``time_scale`` divides the time step in V's input (a feature scale, not a horizon).
+CRITIC_DEFAULTS: dict[str, Any] = dict(net_arch=[64, 64], learning_rate=1e-3, n_epochs=10, batch_size=64, time_scale=1000.0)
+
+
+def check_critic_kwargs(critic_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+    """
+    The value function's settings completed with :data:`CRITIC_DEFAULTS`.
+
+    :raises ValueError: naming ``critic_kwargs`` and the key that is unknown or out of range
+    """
+    if critic_kwargs is None:
+        critic_kwargs = {}
+    if not isinstance(critic_kwargs, dict):
+        accepted = sorted(CRITIC_DEFAULTS)
+        raise ValueError(f"critic_kwargs must be None or a dict with keys among {accepted}, got {critic_kwargs!r}")
+    unknown = sorted(set(critic_kwargs) - set(CRITIC_DEFAULTS))
+    if unknown:
+        raise ValueError(f"critic_kwargs: unknown key(s) {unknown}; accepted: {sorted(CRITIC_DEFAULTS)}")
+    settings = {**CRITIC_DEFAULTS, **critic_kwargs}
+    arch = settings["net_arch"]
+    if not (isinstance(arch, (list, tuple)) and all(_is_integer(w) and w >= 1 for w in arch)):
+        raise ValueError(f"critic_kwargs: net_arch must be a list of layer widths >= 1 (e.g. [64, 64]), got {arch!r}")
+    for key in ("n_epochs", "batch_size"):
+        value = settings[key]
+        if not (_is_integer(value) and value >= 1):
+            raise ValueError(f"critic_kwargs: {key} must be an integer >= 1, got {value!r}")
+    for key in ("learning_rate", "time_scale"):
+        value = settings[key]
+        if not (_is_real(value) and np.isfinite(value) and value > 0):
+            raise ValueError(f"critic_kwargs: {key} must be a finite number > 0, got {value!r}")
+    return {
+        **settings,
+        "net_arch": [int(w) for w in arch],
+        **{key: int(settings[key]) for key in ("n_epochs", "batch_size")},
+        **{key: float(settings[key]) for key in ("learning_rate", "time_scale")},
+    }
+
+
+def _is_integer(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+class StateValueFunction(nn.Module):
+    """
+    ``V(s, t)``: an MLP (tanh) on the flattened observation and ``t / time_scale``, trained with Adam on the squared
+    error to λ-returns (:meth:`fit_batch`).
+
+    :param observation_dim: size of the flattened observation
+    :param net_arch: widths of the hidden layers
+    :param learning_rate: Adam's step size
+    :param n_epochs: passes over a batch per fit
+    :param batch_size: minibatch size
+    :param time_scale: divides the time step in the input
+    """
+
+    def __init__(
+        self,
+        observation_dim: int,
+        net_arch: list[int],
+        learning_rate: float,
+        n_epochs: int,
+        batch_size: int,
+        time_scale: float,
+    ):
+        super().__init__()
+        widths = [observation_dim + 1, *net_arch]
+        layers: list[nn.Module] = []
+        for width_in, width_out in itertools.pairwise(widths):
+            layers += [nn.Linear(width_in, width_out), nn.Tanh()]
+        layers.append(nn.Linear(widths[-1], 1))
+        self.net = nn.Sequential(*layers)
+        self.n_epochs, self.batch_size, self.time_scale = int(n_epochs), int(batch_size), float(time_scale)
+        self.optimizer = th.optim.Adam(self.parameters(), lr=learning_rate)
+
+    def _inputs(self, observations: np.ndarray, positions: np.ndarray) -> th.Tensor:
+        flat = np.asarray(observations, dtype=np.float32).reshape(len(positions), -1)
+        time = (np.asarray(positions, dtype=np.float32) / self.time_scale)[:, None]
+        return th.as_tensor(np.concatenate([flat, time], axis=1))
+
+    def forward(self, inputs: th.Tensor) -> th.Tensor:
+        return self.net(inputs).squeeze(-1)
+
+    def predict(self, observations: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """``V(s_t, t)`` at every given step, float64, shape ``(T,)``."""
+        with th.no_grad():
+            return self(self._inputs(observations, positions)).double().numpy()
+
+    def fit_batch(self, batch: Batch, discount: float, credit_lambda: float, rng: np.random.Generator) -> tuple[float, float]:
+        """
+        Regress V on the batch's λ-returns ``GAE(discount, λ) + V_old`` (on-policy for the batch's behavioural policy:
+        ρ = 1), computed once with V before the fit, as SB3's TRPO and PPO do.
+
+        :param batch: the newest batch (with per-step rewards)
+        :param discount: γ of the δ
+        :param credit_lambda: λ
+        :param rng: shuffles the minibatches
+        :return: the mean squared error of the last pass, and the fraction of the targets' variance V explained
+            before the fit (SB3's ``explained_variance``, on the new batch: 1 is perfect, 0 no better than their mean)
+        """
+        if batch.rewards is None:
+            raise ValueError("memory: a batch has no per-step rewards (made by an older version); collect new batches")
+        index = th.as_tensor(batch.episode_index, dtype=th.long)
+        pos = step_positions(index, batch.n_episodes)
+        positions, horizon = pos.numpy(), int(pos.max()) + 1
+        inputs = self._inputs(batch.observations, positions)
+        values = self.predict(batch.observations, positions)
+        rewards = th.as_tensor(batch.rewards, dtype=th.float64)
+        deltas = temporal_differences(rewards, th.as_tensor(values), index, pos, horizon, discount)
+        advantages = generalised_advantages(th.zeros_like(deltas), deltas, index, pos, horizon, discount, credit_lambda)
+        targets = (advantages + th.as_tensor(values)).float()
+        spread = float(targets.var())
+        explained = float("nan") if spread == 0.0 else 1.0 - float((targets - th.as_tensor(values).float()).var()) / spread
+        loss_value = float("nan")
+        for _ in range(self.n_epochs):
+            order = th.as_tensor(rng.permutation(len(targets)))
+            total = 0.0
+            for start in range(0, len(order), self.batch_size):
+                chosen = order[start : start + self.batch_size]
+                loss = nn.functional.mse_loss(self(inputs[chosen]), targets[chosen])
+                self.optimizer.zero_grad()
+                loss.backward()
+                self.optimizer.step()
+                total += float(loss.detach()) * len(chosen)
+            loss_value = total / len(order)
+        return loss_value, explained
