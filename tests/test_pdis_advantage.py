@@ -200,6 +200,28 @@ def constant_reward_batch(rng: np.random.Generator, n: int, horizon: int) -> Bat
     return Batch(obs, np.zeros((len(index), 1)), index, returns, returns, lengths, np.zeros(OBS_DIM), np.zeros(1), rewards)
 
 
+def test_large_values_are_learned_through_the_targets_scale_which_never_changes_v():
+    """Values in the hundreds from the first fit (a tanh network on raw targets saturates into a constant V there)."""
+    th.manual_seed(1)
+    rng = np.random.default_rng(1)
+    horizon, discount = 200, 0.99
+    critic = StateValueFunction(OBS_DIM, **check_critic_kwargs(dict(time_scale=float(horizon))))
+    explained = []
+    for _ in range(30):
+        batch = constant_reward_batch(rng, 5, horizon)
+        batch.rewards = 3.0 * batch.rewards
+        explained.append(critic.fit_batch(batch, discount, 1.0, rng)[1])
+    t = np.arange(horizon)
+    truth = 3.0 * (1.0 - discount ** (horizon - t)) / (1.0 - discount)  # 3 to 260
+    got = critic.predict(rng.normal(size=(horizon, OBS_DIM)), t)
+    assert np.mean(explained[-5:]) > 0.95 and np.mean(np.abs(got - truth)) < 0.05 * np.mean(truth), explained[-5:]
+    # moving the targets' statistics keeps V itself
+    observations = rng.normal(size=(horizon, OBS_DIM))
+    before = critic.predict(observations, t)
+    critic._rescale(-40.0, 7.0)
+    assert critic.predict(observations, t) == pytest.approx(before, rel=1e-5, abs=1e-4)
+
+
 def test_the_value_function_learns_a_finite_horizon_value_of_the_time_step():
     th.manual_seed(0)
     rng = np.random.default_rng(0)
@@ -221,7 +243,8 @@ def test_the_value_function_learns_a_finite_horizon_value_of_the_time_step():
     "kwargs, name",
     [
         (dict(per_step_credit="advantage", credit_lambda=1.5), "credit_lambda"),
-        (dict(per_step_credit="advantage", critic_kwargs="dict(net_arch=[8])"), "critic_kwargs"),
+        (dict(per_step_credit="advantage", critic_kwargs="dict(net_arch=__import__('os').getcwd())"), "critic_kwargs"),
+        (dict(per_step_credit="advantage", critic_kwargs="[64, 64]"), "critic_kwargs"),
         (dict(per_step_credit="policy_gradient", credit_lambda=0.9), "credit_lambda"),
         (dict(per_step_credit="advantage", critic_kwargs=dict(width=3)), "critic_kwargs"),
         (dict(per_step_credit="advantage", critic_kwargs=dict(net_arch=[64, 0])), "critic_kwargs"),
@@ -296,6 +319,11 @@ def test_the_critic_is_saved_and_other_credits_load_with_or_without_it(tmp_path)
     fresh.learn(300)  # it trains from there
     with pytest.raises(ValueError, match="critic_kwargs"):
         PO2PE.load(tmp_path / "advantage", custom_objects=dict(critic_kwargs=dict(net_arch=[8])))
+    with pytest.raises(ValueError, match="time_scale"):
+        PO2PE.load(tmp_path / "advantage", custom_objects=dict(critic_kwargs=dict(time_scale=50.0)))
+    slower = PO2PE.load(tmp_path / "advantage", custom_objects=dict(critic_kwargs=dict(learning_rate=1e-5)))
+    assert slower.critic.optimizer.param_groups[0]["lr"] == 1e-5  # the model's rate, the saved moments
+    assert slower.critic.optimizer.state_dict()["state"]
     # a zip of a version before the advantage credit (no credit_lambda, critic_kwargs, critic generator) loads
     model().save(tmp_path / "before")
     import json
@@ -314,6 +342,22 @@ def test_the_critic_is_saved_and_other_credits_load_with_or_without_it(tmp_path)
     assert old.critic is None and old._credit_lambda() == 0.95
 
 
+def test_seeding_after_construction_reproduces_a_seeded_model_with_a_critic():
+    def run(model: PO2PE) -> np.ndarray:
+        model.learn(600)
+        return np.concatenate([model._behavioural_parameters(), model.critic.predict(np.ones((3, 4)), np.arange(3))])
+
+    def make(**kwargs) -> PO2PE:
+        return PO2PE("LinearPolicy", gym.make("InvertedPendulum-v5", max_episode_steps=50), n_episodes=4,
+                     estimator="pdis", control_variate=True, per_step_credit="advantage", **kwargs)  # fmt: skip
+
+    seeded = run(make(seed=4))
+    later = make()
+    later.set_random_seed(4)
+    assert run(later) == pytest.approx(seeded, rel=0, abs=0)
+    assert not np.allclose(run(make(seed=5)), seeded)
+
+
 def test_the_critic_settings_reach_the_value_function():
     model = PO2PE("LinearPolicy", gym.make("InvertedPendulum-v5"), estimator="pdis", control_variate=True,
                   per_step_credit="advantage", critic_kwargs=dict(net_arch=[8], learning_rate=3e-4, n_epochs=2))  # fmt: skip
@@ -322,3 +366,7 @@ def test_the_critic_settings_reach_the_value_function():
     assert model.critic.optimizer.param_groups[0]["lr"] == 3e-4
     assert value_function.CRITIC_DEFAULTS["net_arch"] == [64, 64]
     assert PO2PE("LinearPolicy", gym.make("InvertedPendulum-v5")).critic is None  # only with the advantage credit
+    # as the RL Zoo passes it from a YAML file: a string, read without running it
+    zoo = PO2PE("LinearPolicy", gym.make("InvertedPendulum-v5"), estimator="pdis", control_variate=True,
+                per_step_credit="advantage", critic_kwargs="dict(net_arch=[16, 16], batch_size=32)")  # fmt: skip
+    assert zoo.critic_kwargs == dict(net_arch=[16, 16], batch_size=32) and zoo.critic.batch_size == 32

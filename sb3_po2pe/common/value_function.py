@@ -5,7 +5,9 @@ newest batch. PO²PE's objective is the return of a whole (finite) episode, so V
 alike, one near the time limit, have different values.
 """
 
+import ast
 import itertools
+import math
 from typing import Any
 
 import numpy as np
@@ -24,12 +26,40 @@ from sb3_po2pe.common.memory import Batch
 CRITIC_DEFAULTS: dict[str, Any] = dict(net_arch=[64, 64], learning_rate=1e-3, n_epochs=10, batch_size=64, time_scale=1000.0)
 
 
-def check_critic_kwargs(critic_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+def parse_critic_kwargs(critic_kwargs: dict[str, Any] | str | None) -> dict[str, Any] | None:
     """
-    The value function's settings completed with :data:`CRITIC_DEFAULTS`.
+    ``critic_kwargs`` as a dict: a string (as the RL Zoo's YAML files write ``policy_kwargs``, which the zoo evaluates
+    but passes ``critic_kwargs`` on as it is) is read as ``dict(key=literal, ...)`` or a ``{...}`` literal, without
+    running any code.
+
+    :raises ValueError: naming ``critic_kwargs`` for a string of another form
+    """
+    if not isinstance(critic_kwargs, str):
+        return critic_kwargs
+    try:
+        tree = ast.parse(critic_kwargs, mode="eval").body
+        if isinstance(tree, ast.Call) and isinstance(tree.func, ast.Name) and tree.func.id == "dict" and not tree.args:
+            parsed = {str(keyword.arg): ast.literal_eval(keyword.value) for keyword in tree.keywords if keyword.arg}
+            if len(parsed) != len(tree.keywords):
+                raise ValueError("**kwargs")
+            return parsed
+        parsed = ast.literal_eval(tree)
+    except (SyntaxError, ValueError) as error:
+        raise ValueError(
+            f"critic_kwargs: the string {critic_kwargs!r} is not dict(key=literal, ...) nor a {{...}} literal ({error})"
+        ) from None
+    if not isinstance(parsed, dict):
+        raise ValueError(f"critic_kwargs: the string {critic_kwargs!r} is not a dict")
+    return parsed
+
+
+def check_critic_kwargs(critic_kwargs: dict[str, Any] | str | None) -> dict[str, Any]:
+    """
+    The value function's settings completed with :data:`CRITIC_DEFAULTS` (a string: :func:`parse_critic_kwargs`).
 
     :raises ValueError: naming ``critic_kwargs`` and the key that is unknown or out of range
     """
+    critic_kwargs = parse_critic_kwargs(critic_kwargs)
     if critic_kwargs is None:
         critic_kwargs = {}
     if not isinstance(critic_kwargs, dict):
@@ -69,7 +99,11 @@ def _is_real(value: Any) -> bool:
 class StateValueFunction(nn.Module):
     """
     ``V(s, t)``: an MLP (tanh) on the flattened observation and ``t / time_scale``, trained with Adam on the squared
-    error to λ-returns (:meth:`fit_batch`).
+    error to λ-returns (:meth:`fit_batch`). The network predicts the targets standardised by the mean and standard
+    deviation of the last batch's (``V = μ + σ f(s, t)``): at every fit μ and σ move to the new batch's and the output
+    layer is rescaled so that V is unchanged (PopArt's preservation, van Hasselt et al., 2016). The network then always
+    fits targets of unit scale, whatever the returns' size: a tanh network regressed on raw values of some hundreds
+    saturates into a constant V.
 
     :param observation_dim: size of the flattened observation
     :param net_arch: widths of the hidden layers
@@ -78,6 +112,11 @@ class StateValueFunction(nn.Module):
     :param batch_size: minibatch size
     :param time_scale: divides the time step in the input
     """
+
+    target_mean: th.Tensor
+    target_std: th.Tensor
+    time_scale: th.Tensor
+    n_fits: th.Tensor
 
     def __init__(
         self,
@@ -95,21 +134,45 @@ class StateValueFunction(nn.Module):
             layers += [nn.Linear(width_in, width_out), nn.Tanh()]
         layers.append(nn.Linear(widths[-1], 1))
         self.net = nn.Sequential(*layers)
-        self.n_epochs, self.batch_size, self.time_scale = int(n_epochs), int(batch_size), float(time_scale)
+        self.n_epochs, self.batch_size = int(n_epochs), int(batch_size)
+        # saved with the weights: the targets' scale, the time step's, and how many fits V has had
+        self.register_buffer("target_mean", th.zeros(()))
+        self.register_buffer("target_std", th.ones(()))
+        self.register_buffer("time_scale", th.tensor(float(time_scale)))
+        self.register_buffer("n_fits", th.zeros((), dtype=th.long))
         self.optimizer = th.optim.Adam(self.parameters(), lr=learning_rate)
 
     def _inputs(self, observations: np.ndarray, positions: np.ndarray) -> th.Tensor:
-        flat = np.asarray(observations, dtype=np.float32).reshape(len(positions), -1)
-        time = (np.asarray(positions, dtype=np.float32) / self.time_scale)[:, None]
-        return th.as_tensor(np.concatenate([flat, time], axis=1))
+        flat = np.asarray(observations, dtype=np.float64).reshape(len(positions), -1)
+        inputs = np.concatenate([flat, np.asarray(positions, dtype=np.float64)[:, None] / float(self.time_scale)], axis=1)
+        inputs32 = inputs.astype(np.float32)
+        if not np.isfinite(inputs32).all():
+            raise ValueError(
+                "critic: an observation is NaN, infinite or beyond float32's range (3.4e38), where the value function "
+                "cannot read it; normalise the observations (e.g. VecNormalize(norm_obs=True, norm_reward=False))"
+            )
+        return th.as_tensor(inputs32)
 
     def forward(self, inputs: th.Tensor) -> th.Tensor:
+        """The standardised value ``f(s, t)``."""
         return self.net(inputs).squeeze(-1)
 
     def predict(self, observations: np.ndarray, positions: np.ndarray) -> np.ndarray:
         """``V(s_t, t)`` at every given step, float64, shape ``(T,)``."""
         with th.no_grad():
-            return self(self._inputs(observations, positions)).double().numpy()
+            scaled = self(self._inputs(observations, positions)).double()
+        return (float(self.target_mean) + float(self.target_std) * scaled).numpy()
+
+    def _rescale(self, mean: float, std: float) -> None:
+        """Move the targets' statistics to ``mean`` and ``std``, keeping V: the output layer absorbs the change."""
+        old_mean, old_std = float(self.target_mean), float(self.target_std)
+        output = self.net[-1]
+        assert isinstance(output, nn.Linear)
+        with th.no_grad():
+            output.weight.mul_(old_std / std)
+            output.bias.mul_(old_std).add_(old_mean - mean).div_(std)
+            self.target_mean.fill_(mean)
+            self.target_std.fill_(std)
 
     def fit_batch(self, batch: Batch, discount: float, credit_lambda: float, rng: np.random.Generator) -> tuple[float, float]:
         """
@@ -120,8 +183,9 @@ class StateValueFunction(nn.Module):
         :param discount: γ of the δ
         :param credit_lambda: λ
         :param rng: shuffles the minibatches
-        :return: the mean squared error of the last pass, and the fraction of the targets' variance V explained
-            before the fit (SB3's ``explained_variance``, on the new batch: 1 is perfect, 0 no better than their mean)
+        :return: the mean squared error of the last pass (in the targets' units), and the fraction of the targets'
+            variance V explained before the fit (SB3's ``explained_variance``, on the new batch: 1 is perfect, 0 no
+            better than their mean; NaN when the targets are all equal)
         """
         if batch.rewards is None:
             raise ValueError("memory: a batch has no per-step rewards (made by an older version); collect new batches")
@@ -129,23 +193,27 @@ class StateValueFunction(nn.Module):
         pos = step_positions(index, batch.n_episodes)
         positions, horizon = pos.numpy(), int(pos.max()) + 1
         inputs = self._inputs(batch.observations, positions)
-        values = self.predict(batch.observations, positions)
+        values = th.as_tensor(self.predict(batch.observations, positions))
         rewards = th.as_tensor(batch.rewards, dtype=th.float64)
-        deltas = temporal_differences(rewards, th.as_tensor(values), index, pos, horizon, discount)
+        deltas = temporal_differences(rewards, values, index, pos, horizon, discount)
         advantages = generalised_advantages(th.zeros_like(deltas), deltas, index, pos, horizon, discount, credit_lambda)
-        targets = (advantages + th.as_tensor(values)).float()
-        spread = float(targets.var())
-        explained = float("nan") if spread == 0.0 else 1.0 - float((targets - th.as_tensor(values).float()).var()) / spread
+        targets = advantages + values
+        spread = float(targets.var(correction=0))
+        explained = float("nan") if spread == 0.0 else 1.0 - float((targets - values).var(correction=0)) / spread
+        mean, std = float(targets.mean()), math.sqrt(spread)
+        self._rescale(mean, std if std > 1e-8 * max(1.0, abs(mean)) else float(self.target_std))
+        scaled = ((targets - mean) / float(self.target_std)).float()
         loss_value = float("nan")
         for _ in range(self.n_epochs):
-            order = th.as_tensor(rng.permutation(len(targets)))
+            order = th.as_tensor(rng.permutation(len(scaled)))
             total = 0.0
             for start in range(0, len(order), self.batch_size):
                 chosen = order[start : start + self.batch_size]
-                loss = nn.functional.mse_loss(self(inputs[chosen]), targets[chosen])
+                loss = nn.functional.mse_loss(self(inputs[chosen]), scaled[chosen])
                 self.optimizer.zero_grad()
                 loss.backward()
                 self.optimizer.step()
                 total += float(loss.detach()) * len(chosen)
-            loss_value = total / len(order)
+            loss_value = total / len(order) * float(self.target_std) ** 2
+        self.n_fits.add_(1)
         return loss_value, explained

@@ -26,7 +26,7 @@ from sb3_po2pe.common.memory import Batch, BatchMemory, EpisodeCollector, batch_
 from sb3_po2pe.common.memory_file import read_memory_file, save_memory_file
 from sb3_po2pe.common.policies import GaussianPolicy
 from sb3_po2pe.common.validation import check_bool, check_choice, check_integer, check_real
-from sb3_po2pe.common.value_function import StateValueFunction, check_critic_kwargs
+from sb3_po2pe.common.value_function import StateValueFunction, check_critic_kwargs, parse_critic_kwargs
 from sb3_po2pe.po2pe.offline_optimisation import (
     DIRECTIONS,
     STEP_RULES,
@@ -276,7 +276,7 @@ class PO2PE(EpisodicAlgorithm):
         self.per_step_credit = per_step_credit
         self.credit_discount = float(credit_discount)
         self.credit_lambda = None if credit_lambda is None else float(credit_lambda)
-        self.critic_kwargs = critic_kwargs
+        self.critic_kwargs = parse_critic_kwargs(critic_kwargs)  # the zoo passes a string on as it is
         self.critic: StateValueFunction | None = None
         #: the critic's minibatch shuffles (its own generator: the exploration noise does not depend on the critic)
         self._critic_rng: np.random.Generator | None = None
@@ -310,10 +310,17 @@ class PO2PE(EpisodicAlgorithm):
             self._target_log_std = self._behavioural_log_std()
         self.critic = None
         if getattr(self, "per_step_credit", "moment") == "advantage":
-            observation_dim = int(np.prod(self.observation_space.shape))  # type: ignore[arg-type]
-            self.critic = StateValueFunction(observation_dim, **check_critic_kwargs(self.critic_kwargs))
+            self.critic = self._new_critic()
             if getattr(self, "_critic_rng", None) is None:  # load() restores it
                 self._critic_rng = np.random.default_rng(None if self.seed is None else [self.seed, 1])
+
+    def _new_critic(self) -> StateValueFunction:
+        """The advantage credit's value function, its weights drawn from the seed's own stream (not torch's global one)."""
+        observation_dim = int(np.prod(self.observation_space.shape))  # type: ignore[arg-type]
+        with th.random.fork_rng(devices=[]):
+            if self.seed is not None:
+                th.manual_seed(int(np.random.SeedSequence([self.seed, 1]).generate_state(1)[0]))
+            return StateValueFunction(observation_dim, **check_critic_kwargs(self.critic_kwargs))
 
     def _batches_in_memory(self) -> int:
         return self.capacity
@@ -332,9 +339,17 @@ class PO2PE(EpisodicAlgorithm):
         return names, variables
 
     def set_random_seed(self, seed: int | None = None) -> None:
+        """
+        As :meth:`EpisodicAlgorithm.set_random_seed`; with the advantage credit also the critic's shuffles and, while it
+        has not been fitted yet, its initial weights (so that seeding after construction reproduces ``seed=...``).
+        """
         super().set_random_seed(seed)
-        if seed is not None and getattr(self, "critic", None) is not None:
+        critic = getattr(self, "critic", None)
+        if seed is not None and critic is not None:
             self._critic_rng = np.random.default_rng([seed, 1])
+            if int(critic.n_fits) == 0:
+                self.seed = seed
+                self.critic = self._new_critic()
 
     def set_parameters(
         self,
@@ -344,11 +359,13 @@ class PO2PE(EpisodicAlgorithm):
     ) -> None:
         """
         SB3's ``set_parameters``, with the critic reconciled: a saved critic this model does not use (another
-        ``per_step_credit`` given to ``load``) is ignored; a model with a critic given parameters without one (a zip
-        of another credit, to continue with ``per_step_credit="advantage"``) keeps its new critic, which learns from
-        the next batch on.
+        ``per_step_credit`` given to ``load``) is ignored; a model with a critic given parameters with neither of its
+        state dicts (a zip of another credit, to continue with ``per_step_credit="advantage"``) keeps its own, new
+        critic, which learns from the next batch on. The critic's learning rate is this model's ``critic_kwargs``'
+        (a saved optimiser state keeps its moments, not its rate).
 
-        :raises ValueError: naming ``critic_kwargs`` when the saved critic's layers differ from this model's
+        :raises ValueError: naming ``critic_kwargs`` when the saved critic's layers or ``time_scale`` differ from this
+            model's
         """
         params = load_path_or_dict
         if not isinstance(params, dict):
@@ -358,17 +375,14 @@ class PO2PE(EpisodicAlgorithm):
         if critic is None:
             for name in CRITIC_STATES:
                 params.pop(name, None)
-        elif "critic" not in params:
+        elif not any(name in params for name in CRITIC_STATES):
             params["critic"], params["critic.optimizer"] = critic.state_dict(), critic.optimizer.state_dict()
-        else:
-            saved = {key: tuple(value.shape) for key, value in params["critic"].items()}
-            own = {key: tuple(value.shape) for key, value in critic.state_dict().items()}
-            if saved != own:
-                raise CriticMismatchError(
-                    f"critic_kwargs: the saved critic's layers {saved} differ from this model's {own}; load it with the "
-                    "critic_kwargs it was saved with"
-                )
+        elif "critic" in params:
+            _check_saved_critic(params["critic"], critic, exact_match)
         super().set_parameters(params, exact_match, device)
+        if critic is not None:
+            for group in critic.optimizer.param_groups:
+                group["lr"] = check_critic_kwargs(self.critic_kwargs)["learning_rate"]
 
     def save_memory(self, path: str | os.PathLike) -> None:
         """
@@ -669,6 +683,27 @@ def check_hyperparameters(**values: Any) -> None:
         raise ValueError(
             f"credit_discount: {discount!r} has an effect only with per_step_credit 'policy_gradient' or 'advantage', not "
             f"{credit!r}; use one of those or credit_discount=1.0"
+        )
+
+
+def _check_saved_critic(saved_state: dict[str, Any], critic: StateValueFunction, exact_match: bool) -> None:
+    """Refuse a saved critic whose layers (the keys given, all of them with ``exact_match``) or time scale differ."""
+    own_state = critic.state_dict()
+    saved = {key: tuple(value.shape) for key, value in saved_state.items()}
+    own = {key: tuple(value.shape) for key, value in own_state.items()}
+    if exact_match:
+        differs = saved != own
+    else:
+        differs = any(key not in own or own[key] != shape for key, shape in saved.items())
+    if differs:
+        raise CriticMismatchError(
+            f"critic_kwargs: the saved critic's layers {saved} differ from this model's {own}; load it with the "
+            "critic_kwargs it was saved with"
+        )
+    if "time_scale" in saved_state and float(saved_state["time_scale"]) != float(own_state["time_scale"]):
+        raise CriticMismatchError(
+            f"critic_kwargs: the saved critic reads the time step divided by {float(saved_state['time_scale']):g}, this "
+            f"model's by {float(own_state['time_scale']):g} (time_scale); load it with the time_scale it was saved with"
         )
 
 
