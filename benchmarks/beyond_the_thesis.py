@@ -56,6 +56,8 @@ _N20_T300_POWER2: dict[str, Any] = dict(n_episodes=20, max_log_divergence=300.0,
 #: with keyword arguments over its entry)
 #: PDIS on r - min r with its per-time-step control variate (docs/pdis.md, P.10): the Swimmer's entry since 2026-12-18
 _PDIS_CV: dict[str, Any] = dict(estimator="pdis", power=1.0, control_variate=True, shift_return=True)
+#: the bound's own credit, for the variants that leave PDIS or its control variate (an entry's per-step credit needs both)
+_MOMENT_CREDIT: dict[str, Any] = dict(per_step_credit="moment", credit_discount=1.0)
 
 VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]]] = {
     "reference": ("the thesis's settings (po2pe.yml)", {}),
@@ -107,25 +109,25 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     "fast": ("the task's entry of po2pe_fast.yml", "po2pe_fast.yml"),
     "fast_threshold44": (
         "the task's entry of po2pe_fast.yml without the control variate, max_log_divergence = 44.36 (half the default)",
-        ("po2pe_fast.yml", dict(max_log_divergence=44.36, control_variate=False)),
+        ("po2pe_fast.yml", dict(max_log_divergence=44.36, control_variate=False, **_MOMENT_CREDIT)),
     ),
     "fast_threshold22": (
         "the task's entry of po2pe_fast.yml without the control variate, max_log_divergence = 22.18 (a quarter of the "
         "default)",
-        ("po2pe_fast.yml", dict(max_log_divergence=22.18, control_variate=False)),
+        ("po2pe_fast.yml", dict(max_log_divergence=22.18, control_variate=False, **_MOMENT_CREDIT)),
     ),
     "fast_no_cv": (
         "the task's entry of po2pe_fast.yml without the control variate (the Cartpole's entry until 2026-12-18)",
-        ("po2pe_fast.yml", dict(control_variate=False)),
+        ("po2pe_fast.yml", dict(control_variate=False, **_MOMENT_CREDIT)),
     ),
     "fast_pdis_shift": (
         "the task's entry of po2pe_fast.yml with per-decision importance sampling on r - min r (for negative rewards)",
-        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, shift_return=True)),
+        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, shift_return=True, **_MOMENT_CREDIT)),
     ),
     "fast_no_pdis_cv": (
         "the task's entry of po2pe_fast.yml with the trajectory-wise estimator, h = (R - min R)^2 and no control variate "
         "(the Swimmer's entry until 2026-12-18)",
-        ("po2pe_fast.yml", dict(estimator="is", power=2.0, control_variate=False)),
+        ("po2pe_fast.yml", dict(estimator="is", power=2.0, control_variate=False, **_MOMENT_CREDIT)),
     ),
     "fast_pdis_cv": (
         "the task's entry of po2pe_fast.yml with per-decision importance sampling on r - min r and its per-time-step "
@@ -227,7 +229,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     "fast_is_power2": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5, the trajectory-wise estimator and h = R^2 (the double "
         "pendulum's entry until 2026-12-18)",
-        ("po2pe_fast.yml", dict(estimator="is", power=2.0, n_episodes=5, capacity=5)),
+        ("po2pe_fast.yml", dict(estimator="is", power=2.0, n_episodes=5, capacity=5, **_MOMENT_CREDIT)),
     ),
     "fast_cv": (
         "the task's entry of po2pe_fast.yml with the control variate (ρ-weighted, least-squares b)",
@@ -236,7 +238,10 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     "fast_pdis": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5 and per-decision importance sampling (h = R: PDIS needs "
         "power 1; without the control variate; the double pendulum's entry on 2026-12-18)",
-        ("po2pe_fast.yml", dict(estimator="pdis", power=1.0, control_variate=False, n_episodes=5, capacity=5)),
+        (
+            "po2pe_fast.yml",
+            dict(estimator="pdis", power=1.0, control_variate=False, n_episodes=5, capacity=5, **_MOMENT_CREDIT),
+        ),
     ),
     "fast_threshold150": (
         "the task's entry of po2pe_fast.yml with n = 5, C = 5 and max_log_divergence = 150 (1.7× the default, a longer "
@@ -277,7 +282,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any] | str | tuple[str, dict[str, Any]]
     "fast_scaled": (
         "the task's entry of po2pe_fast.yml without the control variate, the step where the observations have unit scale "
         "over the memory",
-        ("po2pe_fast.yml", dict(direction="scaled", control_variate=False)),
+        ("po2pe_fast.yml", dict(direction="scaled", control_variate=False, **_MOMENT_CREDIT)),
     ),
     "n5_C10": ("n = 5, C = 10", dict(n_episodes=5, capacity=10)),
     "n3_C5": ("n = 3, C = 5", dict(n_episodes=3, capacity=5)),

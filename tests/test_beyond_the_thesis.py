@@ -27,7 +27,13 @@ def test_a_zoo_file_variant_with_keywords_is_that_files_entry_with_them() -> Non
     for task in ("RllabCartPole-v0", "RllabSwimmer-v5", "RllabHopper-v5"):
         fast = beyond_the_thesis.settings(task, "fast")
         assert fast["n_episodes"] == fast_entries[task]["n_episodes"]  # the po2pe_fast.yml entry, not po2pe.yml's
-        assert beyond_the_thesis.settings(task, "fast_scaled") == {**fast, "direction": "scaled", "control_variate": False}
+        assert beyond_the_thesis.settings(task, "fast_scaled") == {
+            **fast,
+            "direction": "scaled",
+            "control_variate": False,
+            "per_step_credit": "moment",
+            "credit_discount": 1.0,
+        }
         assert beyond_the_thesis.settings(task, "fast_cv") == {**fast, "control_variate": True}
     # the Cartpole's entry has the control variate; its screens from before are the variants without it
     assert beyond_the_thesis.settings("RllabCartPole-v0", "fast")["control_variate"] is True
@@ -75,9 +81,14 @@ def test_the_fast_variants_pass_po2pes_checks_on_every_task_but_the_refused_pair
                 beyond_the_thesis.check_settings(task, variant)
             except ValueError as error:
                 refused[(task, variant)] = str(error)
-    # the double pendulum's and the Swimmer's entries are PDIS, which does not take the scaled step (it takes the
-    # control variate, per step)
-    assert set(refused) == {("RllabInvertedDoublePendulum-v5", "fast_scaled"), ("RllabSwimmer-v5", "fast_scaled")}
+    # the double pendulum's, the Swimmer's and the Hopper's entries are PDIS, which does not take the scaled step (it
+    # takes the control variate, per step); the variants that leave PDIS or its control variate leave the Hopper's
+    # advantage credit too
+    assert set(refused) == {
+        ("RllabInvertedDoublePendulum-v5", "fast_scaled"),
+        ("RllabSwimmer-v5", "fast_scaled"),
+        ("RllabHopper-v5", "fast_scaled"),
+    }
     assert "variant 'fast_scaled'" in refused[("RllabInvertedDoublePendulum-v5", "fast_scaled")]
     assert "direction" in refused[("RllabInvertedDoublePendulum-v5", "fast_scaled")]
     assert beyond_the_thesis.check_settings("RllabCartPole-v0", "fast_pdis")["control_variate"] is False

@@ -75,6 +75,11 @@ RllabMountainCar-v0:
 # 4, 5, 6 chosen before the runs 90.6 [90.1, 91.1] against 62.2 [31.6, 81.3] (+28.5 [9.2, 59.2] seed by seed). n = 10
 # and n = 5 reach 90 sooner (460k, 400k on the peers' seeds) and end a little lower (90.8, 90.5; their seeds 3 and 0
 # end at 89.6 and 88.2). Modern TRPO: 93.9, 90 after 354k. The paragraph above is the entry before's evidence.
+# 2026-12-18, evening: the divergence threshold moves linearly from 600 to 60 over learn() (max_log_divergence_final,
+# variant fast_pdis_cv_threshold600to60): on the peers' seeds 91.4 [91.1, 91.8], +0.5 [+0.2, +0.7] seed by seed, 90
+# after 544k; on seeds 1, 2, 4, 5, 6 chosen before the runs 91.2 [90.8, 91.4], +0.5 [-0.1, +1.1], 90 after 541k
+# against 610k (docs/beyond-the-thesis.md, Swimmer). Eight other changes aimed at the plateau near 91 were level or
+# worse, among them the advantage credit on a learned value (the Hopper's entry).
 RllabSwimmer-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
@@ -91,7 +96,8 @@ RllabSwimmer-v5:
   power: 1.0
   alpha: 2.0
   gamma: 1.0
-  max_log_divergence: 300.0
+  max_log_divergence: 600.0
+  max_log_divergence_final: 60.0
   estimator: "pdis"
   control_variate: true
 
@@ -151,6 +157,12 @@ RllabHalfCheetah-v5:
 # against the reference's 104 [88, 122] and modern TRPO's 366 [364, 370]. No screened change helps on this task:
 # PDIS on r - min r (variant fast_pdis_shift, one env, 1M steps) gave +75 [33, 124] on the peers' seeds 0, 3, 11, 16,
 # 19 but -20.9 [-73.6, 22.2] on seeds 1, 2, 4, 5, 6 chosen before the runs (+26.9 [-17.2, 70.9] over the ten).
+# The paragraph above is the entry before's evidence. 2026-12-18, evening: PDIS on r - min r with its per-time-step
+# baseline and the advantage credit (per_step_credit: advantage, credit_discount 0.99: each action credited with a
+# per-decision GAE, λ 0.95, on a learned V(s, t), TRPO's critic and discount; docs/pdis.md, P.13; variant
+# fast_pdis_adv). One env, 1M steps, the peers' seeds 0, 3, 11, 16, 19: 310.6 [240.3, 355.4] (315.2, 362.5, 351.5,
+# 174.6, 348.9) against 87.2 for the entry before, +223.4 [+123.4, +300.1] seed by seed; 350 on 4 of 5 seeds
+# (679k-977k). HELDOUT
 RllabHopper-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"
@@ -162,8 +174,12 @@ RllabHopper-v5:
   inner_iterations: 1
   max_offline_iterations: 10
   penalization: true
-  shift_return: false
+  shift_return: true
   step_size: 1.0
   power: 1.0
   alpha: 2.0
   gamma: 1.0
+  estimator: "pdis"
+  control_variate: true
+  per_step_credit: "advantage"
+  credit_discount: 0.99
