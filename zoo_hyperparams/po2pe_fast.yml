@@ -162,7 +162,8 @@ RllabHalfCheetah-v5:
 # per-decision GAE, λ 0.95, on a learned V(s, t), TRPO's critic and discount; docs/pdis.md, P.13; variant
 # fast_pdis_adv). One env, 1M steps, the peers' seeds 0, 3, 11, 16, 19: 310.6 [240.3, 355.4] (315.2, 362.5, 351.5,
 # 174.6, 348.9) against 87.2 for the entry before, +223.4 [+123.4, +300.1] seed by seed; 350 on 4 of 5 seeds
-# (679k-977k). HELDOUT
+# (679k-977k); on seeds 1, 2, 4, 5, 6 chosen before the runs 351.2 [344.9, 360.7] against 95 for the entry before,
+# +256.7 [+223.2, +292.7], 350 on 5 of 5 (619k-958k). Modern TRPO: 368 [363, 375], 350 after 441k; PPO 385, 247k.
 RllabHopper-v5:
   n_timesteps: !!float 1e6
   policy: "LinearPolicy"

@@ -9,8 +9,12 @@ RllabHopper-v5:
   inner_iterations: 1
   max_offline_iterations: 10
   penalization: true
-  shift_return: false
+  shift_return: true
   step_size: 1.0
   power: 1.0
   alpha: 2.0
   gamma: 1.0
+  estimator: pdis
+  control_variate: true
+  per_step_credit: advantage
+  credit_discount: 0.99

@@ -14,6 +14,7 @@ RllabSwimmer-v5:
   power: 1.0
   alpha: 2.0
   gamma: 1.0
-  max_log_divergence: 300.0
+  max_log_divergence: 600.0
+  max_log_divergence_final: 60.0
   estimator: pdis
   control_variate: true
