@@ -75,7 +75,8 @@ RllabMountainCar-v0:
 # 4, 5, 6 chosen before the runs 90.6 [90.1, 91.1] against 62.2 [31.6, 81.3] (+28.5 [9.2, 59.2] seed by seed). n = 10
 # and n = 5 reach 90 sooner (460k, 400k on the peers' seeds) and end a little lower (90.8, 90.5; their seeds 3 and 0
 # end at 89.6 and 88.2). Modern TRPO: 93.9, 90 after 354k. The paragraph above is the entry before's evidence.
-# 2026-12-18, evening: the divergence threshold moves linearly from 600 to 60 over learn() (max_log_divergence_final,
+# 2026-12-18, evening (the paragraph above is the threshold-300 entry's evidence): the divergence threshold moves
+# linearly from 600 to 60 over learn() (max_log_divergence_final,
 # variant fast_pdis_cv_threshold600to60): on the peers' seeds 91.4 [91.1, 91.8], +0.5 [+0.2, +0.7] seed by seed, 90
 # after 544k; on seeds 1, 2, 4, 5, 6 chosen before the runs 91.2 [90.8, 91.4], +0.5 [-0.1, +1.1], 90 after 541k
 # against 610k (docs/beyond-the-thesis.md, Swimmer). Eight other changes aimed at the plateau near 91 were level or
