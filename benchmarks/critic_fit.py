@@ -14,7 +14,6 @@ its ``fast_pdis_adv`` variant of :mod:`benchmarks.beyond_the_thesis`.
 """
 
 import argparse
-import ast
 from typing import Any
 
 import gymnasium as gym
@@ -24,7 +23,7 @@ import torch as th
 import sb3_po2pe  # noqa: F401  (registers the tasks)
 from benchmarks.beyond_the_thesis import settings
 from sb3_po2pe import PO2PE
-from sb3_po2pe.common.value_function import StateValueFunction
+from sb3_po2pe.common.value_function import StateValueFunction, parse_critic_kwargs
 
 
 def explained_variances(task: str, steps: int, critic_kwargs: dict[str, Any], seed: int) -> tuple[np.ndarray, float]:
@@ -63,11 +62,7 @@ def main() -> None:
     args = parser.parse_args()
     th.set_num_threads(1)
     for text in args.critic_kwargs:
-        tree = ast.parse(text, mode="eval").body
-        if isinstance(tree, ast.Call) and isinstance(tree.func, ast.Name) and tree.func.id == "dict":
-            critic_kwargs = {str(keyword.arg): ast.literal_eval(keyword.value) for keyword in tree.keywords}
-        else:
-            critic_kwargs = ast.literal_eval(text)
+        critic_kwargs = parse_critic_kwargs(text) or {}
         explained, final = explained_variances(args.task, args.steps, critic_kwargs, args.seed)
         eighths = [float(np.mean(part)) for part in np.array_split(explained, 8)]
         print(

@@ -26,7 +26,18 @@ from sb3_po2pe.common.memory import Batch
 from sb3_po2pe.common.value_function import StateValueFunction, check_critic_kwargs
 from sb3_po2pe.po2pe import per_decision_objective
 from sb3_po2pe.po2pe.per_decision_objective import PerDecisionBoundObjective
-from tests.test_pdis_control_variate import BEST, LOG_STD, OBS_DIM, SIGMA, learn_pendulum, make_policy, memory_of, sample_batch
+from tests.test_pdis_control_variate import (
+    BEST,
+    LOG_STD,
+    OBS_DIM,
+    SIGMA,
+    learn_pendulum,
+    log_prefix,
+    make_policy,
+    memory_of,
+    sample_batch,
+    standard_errors_apart,
+)
 
 
 def interleaved(rng: np.random.Generator, lengths: list[int]) -> tuple[np.ndarray, th.Tensor]:
@@ -86,16 +97,6 @@ def test_with_prefix_ratios_the_advantages_are_the_discounted_sums_of_the_weight
         assert got == pytest.approx(expected, rel=1e-12, abs=1e-12), credit_lambda
 
 
-def log_prefix(weight: np.ndarray, obs: np.ndarray, actions: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """log of the linear-Gaussian policy's prefix densities, up to a constant that cancels in ρ."""
-    per_step = -0.5 * ((actions - obs @ weight) / SIGMA) ** 2
-    out = np.empty(len(actions))
-    for trajectory in np.unique(index):
-        steps = np.flatnonzero(index == trajectory)
-        out[steps] = np.cumsum(per_step[steps])
-    return out
-
-
 def arbitrary_values(obs: np.ndarray, position: np.ndarray) -> np.ndarray:
     """A V that is not the value of any policy here, large against the rewards (<= 1): its mean matters."""
     return 4.0 + 3.0 * obs[:, 0] - 2.0 * obs[:, 1] + 0.5 * position
@@ -140,13 +141,9 @@ def test_with_a_mixture_and_lambda_one_the_advantage_credit_gives_the_policy_gra
     on_policy = np.array([direction((sample_batch(rng, nu, n=8),), "on_policy") for _ in range(3000)])
     advantage, unweighted_baseline = mixtures("advantage"), mixtures("unweighted_baseline")
 
-    def agree(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        error = np.sqrt(a.var(axis=0, ddof=1) / len(a) + b.var(axis=0, ddof=1) / len(b))
-        return np.abs(a.mean(axis=0) - b.mean(axis=0)) / error
-
     assert np.linalg.norm(on_policy.mean(axis=0)) > 4 * np.linalg.norm(on_policy.std(axis=0) / np.sqrt(len(on_policy)))
-    assert np.all(agree(advantage, on_policy) < 4.0)
-    assert np.any(agree(unweighted_baseline, on_policy) > 8.0)
+    assert np.all(standard_errors_apart(advantage, on_policy) < 4.0)
+    assert np.any(standard_errors_apart(unweighted_baseline, on_policy) > 8.0)
 
 
 def test_with_a_mixture_the_objective_credits_the_weighted_advantages(monkeypatch):

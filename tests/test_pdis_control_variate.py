@@ -46,6 +46,22 @@ def sample_batch(rng: np.random.Generator, weight: np.ndarray, n: int, max_lengt
     return Batch(obs, actions, index, returns, returns, lengths, weight.copy(), np.full(1, LOG_STD), rewards=rewards)
 
 
+def log_prefix(weight: np.ndarray, obs: np.ndarray, actions: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """log of the linear-Gaussian policy's prefix densities at every step, up to a constant that cancels in ρ."""
+    per_step = -0.5 * ((actions - obs @ weight) / SIGMA) ** 2
+    out = np.empty(len(actions))
+    for trajectory in np.unique(index):
+        steps = np.flatnonzero(index == trajectory)
+        out[steps] = np.cumsum(per_step[steps])
+    return out
+
+
+def standard_errors_apart(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per coordinate, how many standard errors of the difference separate the means of two Monte Carlo samples."""
+    error = np.sqrt(a.var(axis=0, ddof=1) / len(a) + b.var(axis=0, ddof=1) / len(b))
+    return np.abs(a.mean(axis=0) - b.mean(axis=0)) / error
+
+
 def memory_of(*batches: Batch) -> BatchMemory:
     memory = BatchMemory(capacity=len(batches))
     for batch in batches:

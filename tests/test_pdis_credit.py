@@ -26,9 +26,11 @@ from tests.test_pdis_control_variate import (
     OBS_DIM,
     SIGMA,
     learn_pendulum,
+    log_prefix,
     make_policy,
     memory_of,
     sample_batch,
+    standard_errors_apart,
 )
 
 
@@ -297,15 +299,9 @@ def test_with_a_mixture_the_objective_credits_the_weighted_reward_to_go_of_the_s
     rewards = np.concatenate([b.rewards for b in batches])
     index = np.concatenate([batches[0].episode_index, batches[1].episode_index + batches[0].n_episodes])
 
-    def log_prefix(weight):
-        per_step = -0.5 * ((actions - obs @ weight) / SIGMA) ** 2
-        out = np.empty(len(actions))
-        for trajectory in np.unique(index):
-            steps = np.flatnonzero(index == trajectory)
-            out[steps] = np.cumsum(per_step[steps])
-        return out
-
-    log_rho = log_prefix(nu) - (np.logaddexp(log_prefix(old), log_prefix(new)) - np.log(2.0))
+    log_rho = log_prefix(nu, obs, actions, index) - (
+        np.logaddexp(log_prefix(old, obs, actions, index), log_prefix(new, obs, actions, index)) - np.log(2.0)
+    )
     rho, position = np.exp(log_rho - log_rho.max()), step_positions(th.as_tensor(index), int(index.max()) + 1).numpy()
     q = np.array(
         [(0.9 ** (position[later] - position[k]) * (rho * rewards)[later]).sum() for k in range(len(index))
@@ -342,14 +338,6 @@ def test_with_a_mixture_the_weighted_reward_to_go_gives_the_policy_gradient_at_n
     old, new = np.zeros(OBS_DIM), np.full(OBS_DIM, 0.2)
     nu, discount = new + 0.3 * BEST, 0.9
 
-    def log_prefix(weight, batch_obs, actions, index):
-        per_step = -0.5 * ((actions - batch_obs @ weight) / SIGMA) ** 2  # the normalising constants cancel in ρ
-        out = np.empty(len(actions))
-        for trajectory in np.unique(index):
-            steps = np.flatnonzero(index == trajectory)
-            out[steps] = np.cumsum(per_step[steps])
-        return out
-
     def direction(batches, weighted: bool) -> np.ndarray:
         obs = np.concatenate([b.observations for b in batches]).astype(np.float64)
         actions = np.concatenate([b.actions[:, 0] for b in batches])
@@ -372,13 +360,9 @@ def test_with_a_mixture_the_weighted_reward_to_go_gives_the_policy_gradient_at_n
     on_policy = [direction((sample_batch(rng, nu, n=8),), False) for _ in range(3000)]  # ρ = 1 exactly under ν
     mixture, unweighted, on_policy = np.array(mixture), np.array(unweighted), np.array(on_policy)
 
-    def agree(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        error = np.sqrt(a.var(axis=0, ddof=1) / len(a) + b.var(axis=0, ddof=1) / len(b))
-        return np.abs(a.mean(axis=0) - b.mean(axis=0)) / error
-
     assert np.linalg.norm(on_policy.mean(axis=0)) > 4 * np.linalg.norm(on_policy.std(axis=0) / np.sqrt(len(on_policy)))
-    assert np.all(agree(mixture, on_policy) < 4.0)
-    assert np.any(agree(unweighted, on_policy) > 8.0)
+    assert np.all(standard_errors_apart(mixture, on_policy) < 4.0)
+    assert np.any(standard_errors_apart(unweighted, on_policy) > 8.0)
 
 
 def test_the_policy_gradient_credit_learns_refuses_bad_discounts_and_is_saved(tmp_path, monkeypatch):

@@ -159,9 +159,12 @@ class StateValueFunction(nn.Module):
 
     def predict(self, observations: np.ndarray, positions: np.ndarray) -> np.ndarray:
         """``V(s_t, t)`` at every given step, float64, shape ``(T,)``."""
+        return self._values(self._inputs(observations, positions)).numpy()
+
+    def _values(self, inputs: th.Tensor) -> th.Tensor:
+        """``V`` (float64) at the given inputs: the standardised value scaled back."""
         with th.no_grad():
-            scaled = self(self._inputs(observations, positions)).double()
-        return (float(self.target_mean) + float(self.target_std) * scaled).numpy()
+            return float(self.target_mean) + float(self.target_std) * self(inputs).double()
 
     def _rescale(self, mean: float, std: float) -> None:
         """Move the targets' statistics to ``mean`` and ``std``, keeping V: the output layer absorbs the change."""
@@ -193,7 +196,7 @@ class StateValueFunction(nn.Module):
         pos = step_positions(index, batch.n_episodes)
         positions, horizon = pos.numpy(), int(pos.max()) + 1
         inputs = self._inputs(batch.observations, positions)
-        values = th.as_tensor(self.predict(batch.observations, positions))
+        values = self._values(inputs)
         rewards = th.as_tensor(batch.rewards, dtype=th.float64)
         deltas = temporal_differences(rewards, values, index, pos, horizon, discount)
         advantages = generalised_advantages(th.zeros_like(deltas), deltas, index, pos, horizon, discount, credit_lambda)

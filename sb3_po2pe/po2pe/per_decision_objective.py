@@ -164,14 +164,18 @@ class PerDecisionBoundObjective:
         #: the stored rewards, untranslated and undiscounted: the policy-gradient credit's (it needs no r >= 0, and a
         #: translation would reward or punish the episode's length where it depends on the policy)
         self._rewards = th.as_tensor(rewards, dtype=th.float64)
-        self._values = None
+        #: with the advantage credit, the temporal differences δ of every stored step (they do not depend on ν)
+        self._deltas = None
         if step_values is not None:
-            self._values = th.as_tensor(np.asarray(step_values, dtype=np.float64))
-            if self._values.shape != self._rewards.shape or not th.isfinite(self._values).all():
+            values = th.as_tensor(np.asarray(step_values, dtype=np.float64))
+            if values.shape != self._rewards.shape or not th.isfinite(values).all():
                 raise ValueError(
                     f"step_values: need one finite value per stored step, shape {tuple(self._rewards.shape)}, got shape "
-                    f"{tuple(self._values.shape)}" + ("" if self._values.shape != self._rewards.shape else " with NaN or inf")
+                    f"{tuple(values.shape)}" + ("" if values.shape != self._rewards.shape else " with NaN or inf")
                 )
+            self._deltas = temporal_differences(
+                self._rewards, values, self._episode_index, self.blocks.positions, self.blocks.horizon, self.credit_discount
+            )
         self.trajectories = RenyiBoundObjective(
             policy, memory, target_parameters, target_log_std, alpha, delta, penalization, confidence, 1.0, shift_return
         )
@@ -289,12 +293,15 @@ class PerDecisionBoundObjective:
         positions, horizon = self.blocks.positions, self.blocks.horizon
         if self.per_step_credit in ("policy_gradient", "advantage"):
             with th.no_grad():
-                if self._values is not None:
-                    deltas = temporal_differences(
-                        self._rewards, self._values, self._episode_index, positions, horizon, self.credit_discount
-                    )
+                if self._deltas is not None:
                     to_go = generalised_advantages(
-                        log_rho, deltas, self._episode_index, positions, horizon, self.credit_discount, self.credit_lambda
+                        log_rho,
+                        self._deltas,
+                        self._episode_index,
+                        positions,
+                        horizon,
+                        self.credit_discount,
+                        self.credit_lambda,
                     )
                 else:
                     to_go = per_decision_reward_to_go(
