@@ -20,8 +20,8 @@ from sb3_po2pe.common.memory import Batch
 #: The settings of the value function (``critic_kwargs``) and their defaults: sb3-contrib TRPO's critic (``net_arch=[64,
 #: 64]``, Adam at ``1e-3``, 10 passes a batch) with minibatches of 64 steps. PO²PE's batches are small (a few episodes),
 #: and with the 500 of ``zoo_hyperparams/trpo_modern.yml`` V was under-fitted: on a 100-step InvertedPendulum with
-#: batches of 1000 steps the explained variance stayed below 0.35 over 15k steps, against 0.94-0.99 at the end with 64
-#: (docs/pdis.md, P.13);
+#: batches of 1000 steps the explained variance, averaged over eighths of 15k steps, stayed at 0.5 or below, against
+#: 0.95-0.99 over the second half with 64 (``python -m benchmarks.critic_fit``; docs/pdis.md, P.13);
 #: ``time_scale`` divides the time step in V's input (a feature scale, not a horizon).
 CRITIC_DEFAULTS: dict[str, Any] = dict(net_arch=[64, 64], learning_rate=1e-3, n_epochs=10, batch_size=64, time_scale=1000.0)
 
